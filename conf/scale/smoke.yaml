@@ -1,0 +1,11 @@
+# @package _global_
+# scale=smoke: seconds; for tests. Two tiny updates, no video.
+scale:
+  name: smoke
+  num_envs: 8
+  num_steps: 16
+  total_steps: 256
+  obs_norm_steps: 200
+checkpoint_minutes: 0.0
+video:
+  enabled: false

@@ -1,0 +1,66 @@
+"""The three networks trained together, and the curiosity losses they share.
+
+The policy has its own CNN; the feature space and the dynamics model are separate networks with
+disjoint parameters, so one Adam over all of them equals three optimisers on the same minibatches
+(reference §2.6).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from curiosity.config import Feat, FeatConfig
+from curiosity.dynamics import MLPDynamics, UNetDynamics, prediction_error
+from curiosity.features import Encoding, make_feature_space
+from curiosity.networks import ObsNormalizer, Policy
+
+
+def split_next(h: torch.Tensor, num_envs: int, num_steps: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Rows of `h` are [x_{e,t} for e, t] then [x_{e,last} for e]: return (h_t, h_{t+1}) as (E*T, ...) each.
+
+    The next observation inside a segment is the following row; for the last step it is `last`.
+    Episode boundaries are not masked: after a reset, the 'next' observation is the new episode's
+    first one, as in the reference (death is just another transition, §2.2).
+    """
+    n = num_envs * num_steps
+    cur = h[:n].reshape(num_envs, num_steps, *h.shape[1:])
+    last = h[n:].reshape(num_envs, 1, *h.shape[1:])
+    nxt = torch.cat([cur[:, 1:], last], dim=1)
+    return h[:n], nxt.reshape(n, *h.shape[1:])
+
+
+class Agent(nn.Module):
+    def __init__(self, obs_shape, num_actions: int, feat: FeatConfig, ob_mean, ob_std: float):
+        super().__init__()
+        self.obs_norm = ObsNormalizer(obs_shape)
+        self.obs_norm.set_stats(ob_mean, ob_std)
+        self.policy = Policy(obs_shape, num_actions)
+        self.features = make_feature_space(feat, obs_shape, num_actions, ob_std)
+        if feat.kind == Feat.pixels:
+            self.dynamics = UNetDynamics(obs_shape, num_actions)
+        else:
+            self.dynamics = MLPDynamics(feat.dim, num_actions)
+
+    def encode(self, x: torch.Tensor, num_envs: int, num_steps: int) -> tuple[Encoding, Encoding]:
+        """Features of x_t and x_{t+1} for whole env segments.
+
+        `x` holds the normalised observations of `num_envs` segments of `num_steps`, followed by
+        their last observations (see split_next); one pass encodes both.
+        """
+        enc = self.features(x)
+        phi, phi_next = split_next(enc.features, num_envs, num_steps)
+        scale = enc.scale[: num_envs * num_steps] if enc.scale is not None else None
+        return Encoding(phi, scale), Encoding(phi_next)
+
+    def dynamics_error(self, phi: torch.Tensor, phi_next: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """Per-sample forward-model error: the intrinsic reward, and the dynamics loss.
+
+        Input and target pass through detach(): the dynamics loss never trains the features
+        (reference §9.3; with it, features would collapse and random features could not exist).
+        """
+        return prediction_error(self.dynamics(phi.detach(), actions), phi_next.detach())
+
+    def segment_inputs(self, obs: torch.Tensor, last_obs: torch.Tensor) -> torch.Tensor:
+        """Normalised [x_{e,t} for e, t] + [x_{e,last} for e]: the layout encode() and split_next() expect."""
+        return self.obs_norm(torch.cat([obs.flatten(0, 1), last_obs]))

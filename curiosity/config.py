@@ -1,0 +1,221 @@
+"""Typed schema of the Hydra config, and the checks that run before any training.
+
+Hydra merges every YAML option in `conf/` into these dataclasses, so a wrong type or an unknown key
+in a file or on the command line fails while composing. Two holes remain, and `validate` closes them:
+`+key=value` overrides bypass the schema, and some values are only wrong in combination
+(`num_envs` not divisible by `num_minibatches`, an unknown Atari game).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any, Optional
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING, DictConfig, OmegaConf
+
+
+class ConfigError(ValueError):
+    """A config value that cannot train: the message names the value and the valid choices."""
+
+
+class Feat(Enum):
+    rf = "rf"  # random features: a frozen, randomly initialised CNN
+    idf = "idf"  # inverse-dynamics features
+    vae = "vae"  # VAE posterior mean
+    pixels = "pixels"  # normalised pixels, action-conditioned U-Net dynamics
+
+
+@dataclass
+class EnvConfig:
+    """Base of every environment family; `kind` picks the factory in `curiosity.envs.FAMILIES`."""
+
+    kind: str = MISSING
+
+
+@dataclass
+class AtariConfig(EnvConfig):
+    """`*NoFrameskip-v4` semantics as in the authors' code (reference §5.1)."""
+
+    kind: str = "atari"
+    game: str = "Breakout"
+    noop_max: int = 30
+    frame_skip: int = 4
+    max_episode_steps: int = 4500
+    sticky_actions: float = 0.0  # repeat_action_probability; the reference uses none
+
+
+@dataclass
+class FeatConfig:
+    kind: Feat = MISSING
+    dim: int = 512
+    layernorm: bool = False  # parameter-free layer norm of the features (reference --layernorm; rf/idf only)
+    batchnorm: bool = False  # non-affine batch norm on the embedding (paper: Unity and Mario generalisation)
+    spherical: bool = True  # vae only: one learned scalar pixel scale (reference 'vaesph')
+
+
+@dataclass
+class AgentConfig:
+    """What PPO optimises. Defaults are the paper's (reference §7)."""
+
+    name: str = "curiosity"
+    ext_coeff: float = 0.0
+    int_coeff: float = 1.0
+    use_dones: bool = False  # False: 'death is not the end', GAE bootstraps through resets
+    norm_rew: bool = True
+    norm_adv: bool = True
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    lr: float = 1e-4
+    clip_coef: float = 0.1
+    ent_coef: float = 0.001
+    vf_coef: float = 1.0  # multiplies 0.5 * MSE, as the reference's total loss does
+    update_epochs: int = 3
+    num_minibatches: int = 8  # minibatches are whole env segments
+
+
+@dataclass
+class ScaleConfig:
+    """How much: the `scale` presets (paper, laptop, smoke) set these."""
+
+    name: str = "paper"
+    num_envs: int = 128
+    num_steps: int = 128
+    total_steps: int = 100_000_000  # agent steps (frames = steps * frame_skip)
+    obs_norm_steps: int = 10_000  # random-agent steps for the observation mean and std
+
+
+@dataclass
+class TrackingConfig:
+    # None: $MLFLOW_TRACKING_URI if set, else sqlite:///<cwd>/mlflow.db with artifacts in <cwd>/mlruns.
+    uri: Optional[str] = None
+    experiment: str = "curiosity"
+
+
+@dataclass
+class VideoConfig:
+    enabled: bool = True
+    max_steps: int = 1000  # agent steps; at 15 fps (60 Hz / frame skip 4) about a minute
+
+
+@dataclass
+class Config:
+    env: Any = MISSING  # an EnvConfig subclass, chosen by the `env` group
+    feat: FeatConfig = field(default_factory=FeatConfig)
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    scale: ScaleConfig = field(default_factory=ScaleConfig)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    video: VideoConfig = field(default_factory=VideoConfig)
+    seed: int = 0
+    device: str = "auto"  # auto | cpu | cuda | cuda:<n>
+    threads: int = 0  # torch threads; 0: every core this process may use
+    env_workers: int = -1  # processes stepping the envs; -1: one per core (at most num_envs); 0: in-process
+    checkpoint_minutes: float = 5.0  # 0: after every update
+    progress: bool = True  # progress bar on a terminal; one log line per update otherwise
+
+
+def register_configs() -> None:
+    cs = ConfigStore.instance()
+    cs.store(name="base_config", node=Config)
+    cs.store(group="schema/env", name="atari", node=AtariConfig)
+
+
+register_configs()
+
+# Keys that change how a run executes or where it is recorded, never what it learns: they stay out
+# of the run key, so the same experiment resumes on another device or with another worker count.
+VOLATILE_KEYS = ("tracking", "video", "device", "threads", "env_workers", "checkpoint_minutes", "progress")
+
+
+def run_key(cfg: Config) -> str:
+    """A short hash of everything that defines the experiment (the resolved config minus VOLATILE_KEYS)."""
+    data = to_plain(cfg)
+    for key in VOLATILE_KEYS:
+        data.pop(key, None)
+    blob = json.dumps(data, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def to_plain(cfg: Config) -> dict:
+    """The config as JSON-ready dicts (enums as their values)."""
+
+    def plain(value):
+        if dataclasses.is_dataclass(value):
+            return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        if isinstance(value, Enum):
+            return value.value
+        return value
+
+    return plain(cfg)
+
+
+def flatten(data: dict, prefix: str = "") -> dict[str, Any]:
+    out = {}
+    for key, value in data.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(flatten(value, name + "."))
+        else:
+            out[name] = value
+    return out
+
+
+def _unknown_keys(node: DictConfig, prefix: str = "") -> list[tuple[str, list[str]]]:
+    """Keys present in the composed config but absent from its dataclass (what `+key=` lets in)."""
+    schema = OmegaConf.get_type(node)
+    found = []
+    if dataclasses.is_dataclass(schema):
+        allowed = [f.name for f in dataclasses.fields(schema)]
+        found += [(prefix + k, allowed) for k in node.keys() if k not in allowed]
+    for key in node.keys():
+        child = node._get_node(key)
+        if isinstance(child, DictConfig) and not child._is_missing():
+            found += _unknown_keys(child, f"{prefix}{key}.")
+    return found
+
+
+def validate(cfg: DictConfig) -> Config:
+    """Turn the composed config into typed objects, or raise ConfigError naming what is wrong."""
+    unknown = _unknown_keys(cfg)
+    if unknown:
+        key, allowed = unknown[0]
+        raise ConfigError(f"unknown config key '{key}'; valid keys there: {', '.join(allowed)}")
+    missing = sorted(OmegaConf.missing_keys(cfg))
+    if missing:
+        raise ConfigError(f"config values missing: {', '.join(missing)}")
+    typed: Config = OmegaConf.to_object(cfg)
+    if not isinstance(typed.env, EnvConfig):
+        raise ConfigError("env must be chosen from the env group, e.g. env=atari")
+
+    scale, agent = typed.scale, typed.agent
+    for name in ("num_envs", "num_steps", "total_steps"):
+        if getattr(scale, name) < 1:
+            raise ConfigError(f"scale.{name}={getattr(scale, name)} must be a positive integer")
+    if agent.num_minibatches < 1 or scale.num_envs % agent.num_minibatches:
+        divisors = [d for d in range(1, scale.num_envs + 1) if scale.num_envs % d == 0]
+        raise ConfigError(
+            f"scale.num_envs={scale.num_envs} is not divisible by agent.num_minibatches={agent.num_minibatches}: "
+            f"minibatches hold whole env segments. Valid agent.num_minibatches: {divisors}"
+        )
+    if scale.total_steps < scale.num_envs * scale.num_steps:
+        raise ConfigError(
+            f"scale.total_steps={scale.total_steps} is less than one update "
+            f"(num_envs*num_steps = {scale.num_envs * scale.num_steps})"
+        )
+    if agent.update_epochs < 1:
+        raise ConfigError(f"agent.update_epochs={agent.update_epochs} must be at least 1")
+    if typed.feat.layernorm and typed.feat.kind in (Feat.vae, Feat.pixels):
+        raise ConfigError(f"feat.layernorm=true works with feat=rf or feat=idf, not feat={typed.feat.kind.value}")
+    if typed.device != "auto" and typed.device != "cpu" and not typed.device.startswith("cuda"):
+        raise ConfigError(f"device={typed.device!r}; valid: auto, cpu, cuda, cuda:<index>")
+    if typed.checkpoint_minutes < 0:
+        raise ConfigError(f"checkpoint_minutes={typed.checkpoint_minutes} must be >= 0")
+
+    from curiosity.envs import validate_env
+
+    validate_env(typed.env)
+    return typed

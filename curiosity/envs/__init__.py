@@ -1,0 +1,75 @@
+"""Environment families behind one contract, so a new family plugs in without touching the trainer.
+
+A family is a module with
+  make_env(cfg, render_mode=None) -> gymnasium.Env  whose observations are uint8 (4, 84, 84) frame
+      stacks and whose actions are Discrete; on an episode's last step its info may carry
+      `episode_extra` (e.g. Montezuma's visited rooms), which the trainer aggregates and logs;
+  validate(cfg)  raising ConfigError with the valid choices;
+  label(cfg)     the short name used in MLflow tags (the game, the level).
+Add it to FAMILIES and give it a config dataclass (curiosity/config.py) and a conf/env/ option.
+This package never imports torch: its modules also run inside the env worker processes.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+from types import ModuleType
+
+import numpy as np
+
+from curiosity.config import ConfigError, EnvConfig
+from curiosity.envs.vector import VecEnv
+
+FAMILIES = {
+    "atari": "curiosity.envs.atari",
+}
+
+
+def family(cfg: EnvConfig) -> ModuleType:
+    if cfg.kind not in FAMILIES:
+        raise ConfigError(f"unknown env.kind={cfg.kind!r}; valid: {', '.join(FAMILIES)}")
+    return importlib.import_module(FAMILIES[cfg.kind])
+
+
+def validate_env(cfg: EnvConfig) -> None:
+    family(cfg).validate(cfg)
+
+
+def env_label(cfg: EnvConfig) -> str:
+    return family(cfg).label(cfg)
+
+
+def env_fn(cfg: EnvConfig, render_mode: str | None = None):
+    """A picklable zero-argument constructor (what the worker processes receive)."""
+    return functools.partial(family(cfg).make_env, cfg, render_mode=render_mode)
+
+
+def make_vec_env(cfg: EnvConfig, seeds: list[int], num_workers: int) -> VecEnv:
+    return VecEnv(env_fn(cfg), seeds, num_workers)
+
+
+def random_agent_obs_stats(make_env, steps: int, seed: int) -> tuple[np.ndarray, float]:
+    """Observation mean (per pixel and stack slot) and std (one scalar) of a uniform-random agent.
+
+    As the reference's `random_agent_ob_mean_std`: one env, `steps` random actions plus the reset
+    observation, resetting on episode end; std is the per-pixel std averaged over all pixels.
+    """
+    env = make_env()
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    total = np.zeros(obs.shape, np.float64)
+    total_sq = np.zeros(obs.shape, np.float64)
+    for i in range(steps + 1):
+        if i:
+            obs, _, terminated, truncated, _ = env.step(int(rng.integers(env.action_space.n)))
+            if terminated or truncated:
+                obs, _ = env.reset()
+        x = obs.astype(np.float64)
+        total += x
+        total_sq += x * x
+    env.close()
+    n = steps + 1
+    mean = total / n
+    std = np.sqrt(np.maximum(total_sq / n - mean * mean, 0.0))
+    return mean.astype(np.float32), float(std.mean())

@@ -1,0 +1,55 @@
+"""Bookkeeping of finished episodes: the extrinsic return is for evaluation only, never for training."""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+RECENT = 100  # episodes averaged for return_mean / length_mean, as the reference's statlists
+
+
+class EpisodeStats:
+    def __init__(self):
+        self.returns: deque[float] = deque(maxlen=RECENT)
+        self.lengths: deque[int] = deque(maxlen=RECENT)
+        self.best_return = float("-inf")
+        self.count = 0
+        self.visited: dict[str, set] = {}  # list-valued episode extras (e.g. visited_rooms), all-time union
+
+    def add(self, episodes: list[dict]) -> dict[str, float]:
+        """Record this update's finished episodes; returns this update's metrics (see README's schema)."""
+        for ep in episodes:
+            self.returns.append(float(ep["return"]))
+            self.lengths.append(int(ep["length"]))
+            self.best_return = max(self.best_return, float(ep["return"]))
+            for key, value in ep.items():
+                if isinstance(value, (list, tuple, set)):
+                    self.visited.setdefault(key, set()).update(value)
+        self.count += len(episodes)
+        metrics = {"ext/episodes": float(self.count)}
+        if self.returns:
+            metrics["ext/return_mean"] = float(np.mean(self.returns))
+            metrics["ext/length_mean"] = float(np.mean(self.lengths))
+            metrics["ext/return_best"] = self.best_return
+        if episodes:
+            metrics["ext/return_recent"] = float(np.mean([ep["return"] for ep in episodes]))
+        for key, values in self.visited.items():
+            metrics[f"env/{key}"] = float(len(values))
+        return metrics
+
+    def state_dict(self) -> dict:
+        return {
+            "returns": list(self.returns),
+            "lengths": list(self.lengths),
+            "best_return": self.best_return,
+            "count": self.count,
+            "visited": {k: sorted(v) for k, v in self.visited.items()},
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.returns = deque(state["returns"], maxlen=RECENT)
+        self.lengths = deque(state["lengths"], maxlen=RECENT)
+        self.best_return = state["best_return"]
+        self.count = state["count"]
+        self.visited = {k: set(v) for k, v in state["visited"].items()}

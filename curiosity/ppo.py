@@ -1,0 +1,131 @@
+"""Advantages and the PPO update with the curiosity losses (reference §2.4-§2.6)."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from curiosity.agent import Agent
+from curiosity.config import AgentConfig
+from curiosity.features import Encoding
+from curiosity.rollout import Rollout
+
+
+def gae(
+    rewards: torch.Tensor,
+    values: torch.Tensor,
+    last_values: torch.Tensor,
+    dones: torch.Tensor,
+    gamma: float,
+    gae_lambda: float,
+    use_dones: bool,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Generalised advantage estimation over (E, T) buffers; returns (advantages, returns = A + V).
+
+    With use_dones=False (the paper's default) episode ends are ignored: the value bootstraps
+    across the reset, so the agent never learns that dying ends its stream of reward.
+    """
+    advantages = torch.zeros_like(rewards)
+    last_gae = torch.zeros_like(last_values)
+    for t in reversed(range(rewards.shape[1])):
+        next_values = last_values if t == rewards.shape[1] - 1 else values[:, t + 1]
+        nonterminal = (1.0 - dones[:, t].float()) if use_dones else 1.0
+        delta = rewards[:, t] + gamma * next_values * nonterminal - values[:, t]
+        last_gae = delta + gamma * gae_lambda * nonterminal * last_gae
+        advantages[:, t] = last_gae
+    return advantages, advantages + values
+
+
+def normalize_advantages(advantages: torch.Tensor) -> torch.Tensor:
+    """Once per update over the whole batch, population std, epsilon 1e-7 (reference §2.5)."""
+    return (advantages - advantages.mean()) / (advantages.std(unbiased=False) + 1e-7)
+
+
+def explained_variance(pred: torch.Tensor, target: torch.Tensor) -> float:
+    var = target.var(unbiased=False)
+    return float("nan") if var == 0 else (1.0 - (target - pred).var(unbiased=False) / var).item()
+
+
+def ppo_losses(
+    logits: torch.Tensor,
+    values: torch.Tensor,
+    actions: torch.Tensor,
+    old_logp: torch.Tensor,
+    advantages: torch.Tensor,
+    returns: torch.Tensor,
+    clip_coef: float,
+) -> dict[str, torch.Tensor]:
+    """Clipped policy loss, entropy and 0.5 * MSE value loss (no value clipping), plus diagnostics."""
+    logp_all = F.log_softmax(logits, dim=-1)
+    logp = logp_all.gather(1, actions[:, None]).squeeze(1)
+    ratio = torch.exp(logp - old_logp)
+    pg = torch.max(-advantages * ratio, -advantages * ratio.clamp(1.0 - clip_coef, 1.0 + clip_coef)).mean()
+    entropy = -(logp_all.exp() * logp_all).sum(-1).mean()
+    value = 0.5 * (values - returns).pow(2).mean()
+    with torch.no_grad():
+        approx_kl = 0.5 * (logp - old_logp).pow(2).mean()
+        clipfrac = ((ratio - 1.0).abs() > clip_coef).float().mean()
+    return {"policy": pg, "entropy": entropy, "value": value, "approx_kl": approx_kl, "clipfrac": clipfrac}
+
+
+def ppo_update(
+    agent: Agent,
+    optimizer: torch.optim.Optimizer,
+    rollout: Rollout,
+    advantages: torch.Tensor,
+    returns: torch.Tensor,
+    features: tuple[torch.Tensor, torch.Tensor] | None,
+    cfg: AgentConfig,
+    rng: np.random.Generator,
+) -> dict[str, float]:
+    """`update_epochs` passes over `num_minibatches` minibatches of whole env segments, one Adam step each.
+
+    Segments stay whole because the feature and dynamics losses need x_{t+1} (reference §2.6).
+    Loss = PPO loss + mean feature-space loss + mean dynamics loss, all weight 1. Returns the mean
+    of each term over every minibatch (the reference logs only the first, pre-update one).
+    """
+    e, t = rollout.num_envs, rollout.num_steps
+    envs_per_batch = e // cfg.num_minibatches
+    sums: dict[str, float] = defaultdict(float)
+    count = 0
+    for _ in range(cfg.update_epochs):
+        order = torch.as_tensor(rng.permutation(e), device=rollout.obs.device)
+        for start in range(0, e, envs_per_batch):
+            idx = order[start : start + envs_per_batch]
+            m = len(idx)
+            x = agent.segment_inputs(rollout.obs[idx], rollout.last_obs[idx])
+            actions = rollout.actions[idx].flatten()
+            logits, values = agent.policy(x[: m * t])
+            losses = ppo_losses(
+                logits,
+                values,
+                actions,
+                rollout.logp[idx].flatten(),
+                advantages[idx].flatten(),
+                returns[idx].flatten(),
+                cfg.clip_coef,
+            )
+            if features is not None:
+                enc, enc_next = Encoding(features[0][idx].flatten(0, 1)), Encoding(features[1][idx].flatten(0, 1))
+            else:
+                enc, enc_next = agent.encode(x, m, t)
+            losses["aux"] = agent.features.aux_loss(enc, enc_next, actions, x[: m * t]).mean()
+            losses["dynamics"] = agent.dynamics_error(enc.features, enc_next.features, actions).mean()
+            total = (
+                losses["policy"]
+                - cfg.ent_coef * losses["entropy"]
+                + cfg.vf_coef * losses["value"]
+                + losses["aux"]
+                + losses["dynamics"]
+            )
+            optimizer.zero_grad(set_to_none=True)
+            total.backward()
+            optimizer.step()
+            losses["total"] = total
+            for key, value in losses.items():
+                sums[key] += value.item()
+            count += 1
+    return {key: value / count for key, value in sums.items()}

@@ -1,0 +1,279 @@
+"""One training run, top to bottom: set-up or resume, then rollout -> reward -> update, logged to MLflow.
+
+Read with run.py (entry point), rollout.py (collection), reward.py (intrinsic reward and
+normalisation) and ppo.py (advantages and the update).
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+import math
+import os
+import random
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from omegaconf import OmegaConf
+from tqdm import tqdm
+
+from curiosity.agent import Agent
+from curiosity.config import Config, flatten, run_key, to_plain
+from curiosity.envs import env_fn, env_label, make_vec_env, random_agent_obs_stats
+from curiosity.episodes import EpisodeStats
+from curiosity.ppo import explained_variance, gae, normalize_advantages, ppo_update
+from curiosity.reward import RewardNormalizer, intrinsic_reward, mix_rewards
+from curiosity.rollout import RolloutCollector
+from curiosity.tracking import Tracker, git_sha
+from curiosity.video import record_video
+
+log = logging.getLogger(__name__)
+
+CHECKPOINT_VERSION = 1
+
+
+def available_cores() -> int:
+    return len(os.sched_getaffinity(0))
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise RuntimeError(f"device={name} but no CUDA device is available; use device=cpu or device=auto")
+    return torch.device(name)
+
+
+def seed_everything(seed: int) -> np.random.Generator:
+    random.seed(seed)
+    torch.manual_seed(seed)
+    return np.random.default_rng(seed)
+
+
+def rng_state(rng: np.random.Generator) -> dict:
+    state = {"python": random.getstate(), "torch": torch.get_rng_state(), "numpy": rng.bit_generator.state}
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def restore_rng(state: dict, rng: np.random.Generator) -> None:
+    random.setstate(state["python"])
+    torch.set_rng_state(state["torch"])
+    rng.bit_generator.state = state["numpy"]
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def env_seeds(seed: int, start_update: int, num_envs: int) -> list[int]:
+    """Independent seeds per env; a resumed run gets new ones so it does not replay its first episodes."""
+    return [int(s) for s in np.random.SeedSequence([seed, start_update]).generate_state(num_envs)]
+
+
+CURVE_INDEX = ("update", "step", "frames", "time_s")
+
+
+def write_curve(rows: list[dict], path: Path) -> None:
+    keys = [*CURVE_INDEX, *sorted({k for row in rows for k in row} - set(CURVE_INDEX))]
+    with open(path, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=keys)
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def train(cfg: Config) -> str:
+    """Train one run to its budget. Returns 'finished' or 'already finished'."""
+    key = run_key(cfg)
+    label = env_label(cfg.env)
+    tags = {
+        "env": label,
+        "env_family": cfg.env.kind,
+        "feat": cfg.feat.kind.value,
+        "agent": cfg.agent.name,
+        "scale": cfg.scale.name,
+        "seed": str(cfg.seed),
+        "git_sha": git_sha(),
+    }
+    with Tracker(cfg.tracking, key, f"{label}-{cfg.feat.kind.value}-s{cfg.seed}", tags) as tracker:
+        log.info("MLflow store %s (run %s, run_key %s)", tracker.uri, tracker.run_id, key)
+        log.info("dashboard: mlflow ui --backend-store-uri %s", tracker.uri)
+        if tracker.state == "finished":
+            log.info("run_key %s already finished (MLflow run %s); nothing to do", key, tracker.run_id)
+            return "already finished"
+        _train(cfg, tracker)
+        tracker.finish()
+    return "finished"
+
+
+def _train(cfg: Config, tracker: Tracker) -> None:
+    threads = cfg.threads or available_cores()
+    torch.set_num_threads(threads)
+    device = resolve_device(cfg.device)
+    scale, agent_cfg = cfg.scale, cfg.agent
+    batch = scale.num_envs * scale.num_steps
+    num_updates = math.ceil(scale.total_steps / batch)
+
+    # -- set-up, or restore everything from the last checkpoint ----------------------------------
+    rng = seed_everything(cfg.seed)
+    with tempfile.TemporaryDirectory() as tmp:
+        ckpt_path = tracker.checkpoint_path(tmp) if tracker.state == "resume" else None
+        ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True) if ckpt_path else None
+    start_update = ckpt["update"] if ckpt else 0
+    workers = cfg.env_workers if cfg.env_workers >= 0 else min(scale.num_envs, available_cores())
+    envs = make_vec_env(cfg.env, env_seeds(cfg.seed, start_update, scale.num_envs), workers)
+    try:
+        if ckpt is None:
+            ob_mean, ob_std = random_agent_obs_stats(env_fn(cfg.env), scale.obs_norm_steps, cfg.seed)
+        else:
+            ob_mean, ob_std = np.zeros(envs.observation_shape, np.float32), 1.0  # overwritten by the state dict
+        agent = Agent(envs.observation_shape, envs.num_actions, cfg.feat, ob_mean, ob_std).to(device)
+        trainable = [p for p in agent.parameters() if p.requires_grad]
+        optimizer = torch.optim.Adam(trainable, lr=agent_cfg.lr)  # TF defaults: betas (0.9, 0.999), eps 1e-8
+        reward_norm = RewardNormalizer(agent_cfg.gamma)
+        episodes = EpisodeStats()
+        curve: list[dict] = []
+        elapsed = 0.0
+        if ckpt is None:
+            tracker.log_params(flatten(to_plain(cfg)))
+            _log_config(tracker, cfg)
+        else:
+            agent.load_state_dict(ckpt["agent"])
+            optimizer.load_state_dict(ckpt["optimizer"])
+            reward_norm.load_state_dict(ckpt["reward_norm"], device)
+            episodes.load_state_dict(ckpt["episodes"])
+            restore_rng(ckpt["rng"], rng)
+            curve, elapsed = ckpt["curve"], ckpt["elapsed_s"]
+            # Rows saved with the checkpoint but not yet in MLflow (killed between the two writes).
+            last = tracker.last_logged_step()
+            tracker.log_rows([row for row in curve if row["step"] > last])
+            log.info("resumed from update %d (%d agent steps)", start_update, start_update * batch)
+        del ckpt
+        collector = RolloutCollector(envs, scale.num_steps, device)
+        frame_skip = getattr(cfg.env, "frame_skip", 1)
+        flushed = curve[-1]["step"] if curve else -1
+        last_save = time.monotonic()
+        bar = tqdm(
+            total=num_updates * batch,
+            initial=start_update * batch,
+            unit="step",
+            unit_scale=True,
+            dynamic_ncols=True,
+            disable=not (cfg.progress and sys.stderr.isatty()),
+        )
+
+        def save(update: int) -> None:
+            nonlocal flushed
+            state = {
+                "version": CHECKPOINT_VERSION,
+                "run_key": tracker.run_key,
+                "run_id": tracker.run_id,
+                "update": update,
+                "steps": update * batch,
+                "elapsed_s": elapsed,
+                "agent": agent.state_dict(),
+                "optimizer": optimizer.state_dict(),
+                "reward_norm": reward_norm.state_dict(),
+                "episodes": episodes.state_dict(),
+                "rng": rng_state(rng),
+                "curve": curve,
+            }
+            tracker.save_checkpoint(lambda path: torch.save(state, path), update)
+            tracker.log_rows([row for row in curve if row["step"] > flushed])
+            flushed = curve[-1]["step"] if curve else flushed
+            with tempfile.TemporaryDirectory() as tmp:
+                write_curve(curve, Path(tmp) / "curve.csv")
+                tracker.log_artifact(Path(tmp) / "curve.csv", "curves")
+
+        # -- the loop: rollout -> reward -> update ----------------------------------------------
+        for update in range(start_update + 1, num_updates + 1):
+            t0 = time.perf_counter()
+            rollout = collector.collect(agent)
+            t1 = time.perf_counter()
+
+            intrinsic = intrinsic_reward(agent, rollout)
+            rewards = mix_rewards(rollout.ext_rewards, intrinsic.rewards, agent_cfg.ext_coeff, agent_cfg.int_coeff)
+            if agent_cfg.norm_rew:
+                rewards = reward_norm(rewards)
+            advantages, returns = gae(
+                rewards,
+                rollout.values,
+                rollout.last_values,
+                rollout.dones,
+                agent_cfg.gamma,
+                agent_cfg.gae_lambda,
+                agent_cfg.use_dones,
+            )
+            adv_mean = advantages.mean().item()
+            if agent_cfg.norm_adv:
+                advantages = normalize_advantages(advantages)
+            t2 = time.perf_counter()
+
+            losses = ppo_update(agent, optimizer, rollout, advantages, returns, intrinsic.features, agent_cfg, rng)
+            t3 = time.perf_counter()
+
+            elapsed += t3 - t0
+            steps = update * batch
+            row = {
+                "update": update,
+                "step": steps,
+                "frames": steps * frame_skip,
+                "time_s": elapsed,
+                **episodes.add(rollout.episodes),
+                "int/reward_mean": intrinsic.rewards.mean().item(),
+                "int/reward_std": intrinsic.rewards.std(unbiased=False).item(),
+                "int/norm_std": reward_norm.rms.var**0.5,
+                "feat/variance": intrinsic.feature_variance,
+                **{f"loss/{k}": losses[k] for k in ("policy", "value", "entropy", "aux", "dynamics", "total")},
+                "ppo/approx_kl": losses["approx_kl"],
+                "ppo/clipfrac": losses["clipfrac"],
+                "ppo/explained_variance": explained_variance(rollout.values, returns),
+                "ppo/adv_mean": adv_mean,
+                "ppo/return_mean": returns.mean().item(),
+                "perf/sps": batch / (t3 - t0),
+                "perf/rollout_s": t1 - t0,
+                "perf/env_s": rollout.env_seconds,
+                "perf/reward_s": t2 - t1,
+                "perf/update_s": t3 - t2,
+            }
+            curve.append(row)
+            _report(bar, row, batch)
+
+            if update == num_updates or time.monotonic() - last_save >= cfg.checkpoint_minutes * 60:
+                save(update)
+                last_save = time.monotonic()
+        bar.close()
+
+        if cfg.video.enabled:
+            with tempfile.TemporaryDirectory() as tmp:
+                info = record_video(agent, cfg.env, Path(tmp) / "agent.mp4", cfg.video.max_steps, cfg.seed, device)
+                tracker.log_artifact(Path(tmp) / "agent.mp4", "video")
+            log.info("gameplay video: %d steps, return %.1f (artifact video/agent.mp4)", info["steps"], info["return"])
+    finally:
+        envs.close()
+
+
+def _log_config(tracker: Tracker, cfg: Config) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "config.yaml"
+        path.write_text(OmegaConf.to_yaml(OmegaConf.create(to_plain(cfg))))
+        tracker.log_artifact(path)
+
+
+def _report(bar: tqdm, row: dict, batch: int) -> None:
+    ret = row.get("ext/return_mean", float("nan"))
+    if bar.disable:
+        log.info(
+            "update %d  steps %d  sps %.0f  ext return %.2f  int reward %.4g",
+            row["update"],
+            row["step"],
+            row["perf/sps"],
+            ret,
+            row["int/reward_mean"],
+        )
+    else:
+        bar.set_postfix(sps=f"{row['perf/sps']:.0f}", ext_ret=f"{ret:.2f}", int_rew=f"{row['int/reward_mean']:.3g}")
+        bar.update(batch)

@@ -1,0 +1,39 @@
+"""A gameplay video of the trained agent: the paper's results were judged by watching agents too."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import imageio.v2 as imageio
+import numpy as np
+import torch
+
+from curiosity.agent import Agent
+from curiosity.config import EnvConfig
+from curiosity.envs import env_fn
+from curiosity.networks import sample_actions
+
+ATARI_HZ = 60
+
+
+@torch.no_grad()
+def record_video(agent: Agent, cfg: EnvConfig, path: Path, max_steps: int, seed: int, device) -> dict:
+    """One episode (or `max_steps` agent steps) of the stochastic policy, as trained, rendered to mp4."""
+    env = env_fn(cfg, render_mode="rgb_array")()
+    obs, _ = env.reset(seed=seed)
+    frames = [env.render()]
+    total, steps = 0.0, 0
+    for steps in range(1, max_steps + 1):
+        x = agent.obs_norm(torch.from_numpy(obs[None]).to(device))
+        logits, _ = agent.policy(x)
+        obs, reward, terminated, truncated, _ = env.step(int(sample_actions(logits)[0]))
+        total += float(reward)
+        frames.append(env.render())
+        if terminated or truncated:
+            break
+    env.close()
+    fps = ATARI_HZ / getattr(cfg, "frame_skip", 4)
+    # Double the size (nearest) so the small Atari screen is watchable; dims stay even for H.264.
+    frames = [np.repeat(np.repeat(f, 2, axis=0), 2, axis=1) for f in frames]
+    imageio.mimwrite(path, frames, fps=fps, codec="libx264", macro_block_size=1, quality=7)
+    return {"steps": steps, "return": total}

@@ -1,0 +1,129 @@
+"""Every config option composes; bad input fails before training with the bad value and the valid choices."""
+
+import itertools
+
+import pytest
+from hydra.errors import ConfigCompositionException
+from omegaconf.errors import ValidationError
+
+from curiosity.config import Config, ConfigError, Feat, run_key, validate
+from tests.conftest import CONF, cli
+
+ENVS = sorted(p.stem for p in (CONF / "env").glob("*.yaml"))
+FEATS = sorted(p.stem for p in (CONF / "feat").glob("*.yaml"))
+AGENTS = sorted(p.stem for p in (CONF / "agent").glob("*.yaml"))
+SCALES = sorted(p.stem for p in (CONF / "scale").glob("*.yaml"))
+
+
+def test_options_exist():
+    assert FEATS == ["idf", "pixels", "rf", "vae"]
+    assert {"curiosity", "extrinsic", "ext_int"} <= set(AGENTS)
+    assert {"paper", "laptop", "smoke"} <= set(SCALES)
+
+
+@pytest.mark.parametrize("env,feat", list(itertools.product(ENVS, FEATS)))
+def test_every_env_and_feat_composes_and_validates(compose_cfg, env, feat):
+    cfg = validate(compose_cfg([f"env={env}", f"feat={feat}"]))
+    assert isinstance(cfg, Config) and cfg.feat.kind == Feat(feat)
+
+
+@pytest.mark.parametrize("agent,scale", list(itertools.product(AGENTS, SCALES)))
+def test_every_agent_and_scale_composes_and_validates(compose_cfg, agent, scale):
+    cfg = validate(compose_cfg([f"agent={agent}", f"scale={scale}"]))
+    assert cfg.agent.name == agent and cfg.scale.name == scale
+
+
+def test_defaults_are_the_papers(compose_cfg):
+    cfg = validate(compose_cfg())
+    a, s = cfg.agent, cfg.scale
+    assert (s.num_envs, s.num_steps, a.num_minibatches, a.update_epochs) == (128, 128, 8, 3)
+    assert (a.lr, a.clip_coef, a.ent_coef, a.gamma, a.gae_lambda) == (1e-4, 0.1, 0.001, 0.99, 0.95)
+    assert (a.ext_coeff, a.int_coeff, a.use_dones, a.norm_rew, a.norm_adv) == (0.0, 1.0, False, True, True)
+    assert (cfg.env.game, cfg.env.noop_max, cfg.env.frame_skip, cfg.env.max_episode_steps) == ("Breakout", 30, 4, 4500)
+    assert cfg.env.sticky_actions == 0.0 and cfg.feat.kind == Feat.rf and s.obs_norm_steps == 10000
+
+
+def test_scale_presets_override_the_main_config(compose_cfg):
+    smoke = validate(compose_cfg(["scale=smoke"]))
+    assert not smoke.video.enabled and smoke.checkpoint_minutes == 0.0
+    assert validate(compose_cfg(["scale=smoke", "video.enabled=true"])).video.enabled  # the CLI still wins
+
+
+def test_unknown_group_option_lists_choices(compose_cfg):
+    with pytest.raises(ConfigCompositionException, match="Could not find 'feat/icm'") as err:
+        compose_cfg(["feat=icm"])
+    assert "idf" in str(err.value.__cause__ or err.value) or "Available options" in str(err.value)
+
+
+def test_unknown_env_option(compose_cfg):
+    with pytest.raises(ConfigCompositionException, match="Could not find 'env/atarii'"):
+        compose_cfg(["env=atarii"])
+
+
+def test_wrong_type_is_rejected(compose_cfg):
+    with pytest.raises(ConfigCompositionException) as err:
+        compose_cfg(["seed=abc"])
+    assert "abc" in str(err.value.__cause__)
+
+
+def test_bad_enum_lists_valid_values(compose_cfg):
+    with pytest.raises((ConfigCompositionException, ValidationError)) as err:
+        compose_cfg(["feat.kind=icm"])
+    assert "rf, idf, vae, pixels" in str(err.value.__cause__ or err.value)
+
+
+def test_unknown_key_is_rejected(compose_cfg):
+    with pytest.raises(ConfigCompositionException, match="sed"):
+        compose_cfg(["sed=1"])
+
+
+@pytest.mark.parametrize(
+    "override,key,valid",
+    [("+sed=1", "sed", "seed"), ("+feat.dimm=1", "feat.dimm", "dim"), ("+env.gmae=Pong", "env.gmae", "game")],
+)
+def test_plus_keys_that_slip_past_the_schema_are_caught(compose_cfg, override, key, valid):
+    cfg = compose_cfg([override])  # Hydra lets these through
+    with pytest.raises(ConfigError, match=f"unknown config key '{key}'") as err:
+        validate(cfg)
+    assert valid in str(err.value)
+
+
+def test_num_envs_must_divide_into_minibatches(compose_cfg):
+    with pytest.raises(ConfigError, match="scale.num_envs=100 is not divisible by agent.num_minibatches=8") as err:
+        validate(compose_cfg(["scale.num_envs=100"]))
+    assert "[1, 2, 4, 5, 10, 20, 25, 50, 100]" in str(err.value)
+
+
+@pytest.mark.parametrize(
+    "overrides,match",
+    [
+        (["env.game=Breakot"], "unknown Atari game env.game='Breakot'. Did you mean Breakout"),
+        (["scale.total_steps=10"], "less than one update"),
+        (["feat=vae", "feat.layernorm=true"], "feat.layernorm=true works with feat=rf or feat=idf"),
+        (["device=tpu"], "device='tpu'; valid: auto, cpu, cuda"),
+        (["scale.num_envs=0"], "scale.num_envs=0 must be a positive integer"),
+        (["env.sticky_actions=1.5"], r"env.sticky_actions=1.5 must be in \[0, 1\)"),
+    ],
+)
+def test_inconsistent_values(compose_cfg, overrides, match):
+    with pytest.raises(ConfigError, match=match):
+        validate(compose_cfg(overrides))
+
+
+def test_run_key_ignores_volatile_keys_only(compose_cfg):
+    base = run_key(validate(compose_cfg(["scale=smoke"])))
+    assert base == run_key(validate(compose_cfg(["scale=smoke", "device=cpu", "env_workers=0", "threads=1"])))
+    assert base == run_key(validate(compose_cfg(["scale=smoke", "tracking.experiment=other", "checkpoint_minutes=3"])))
+    assert base != run_key(validate(compose_cfg(["scale=smoke", "seed=1"])))
+    assert base != run_key(validate(compose_cfg(["scale=smoke", "feat=idf"])))
+    assert base != run_key(validate(compose_cfg(["scale=smoke", "env.game=Pong"])))
+
+
+def test_cli_reports_config_errors_cleanly(tmp_path, store):
+    out = cli(["scale=smoke", "env.game=Breakot"], cwd=tmp_path, timeout=120)
+    assert out.returncode == 2
+    assert "unknown Atari game env.game='Breakot'" in out.stderr + out.stdout
+    assert "Traceback" not in out.stderr + out.stdout
+    assert not (tmp_path / "mlflow.db").exists()  # nothing was created or trained
+    out = cli(["scale=smoke", "feat=icm"], cwd=tmp_path, timeout=120)
+    assert out.returncode != 0 and "Could not find 'feat/icm'" in out.stderr

@@ -1,0 +1,135 @@
+"""End to end: every feat trains into MLflow; runs are deterministic; kill -9 and resume; finished runs are skipped."""
+
+import os
+import signal
+import time
+
+import pytest
+from mlflow import MlflowClient
+
+from curiosity.config import validate
+from curiosity.trainer import train
+from tests.conftest import cli
+
+pytestmark = pytest.mark.slow
+
+EXPECTED_TAGS = {"env", "env_family", "feat", "agent", "scale", "seed", "run_key", "git_sha", "checkpoint"}
+EXPECTED_METRICS = {
+    "ext/episodes",
+    "int/reward_mean",
+    "int/reward_std",
+    "int/norm_std",
+    "feat/variance",
+    "loss/policy",
+    "loss/value",
+    "loss/entropy",
+    "loss/aux",
+    "loss/dynamics",
+    "loss/total",
+    "ppo/approx_kl",
+    "ppo/clipfrac",
+    "ppo/explained_variance",
+    "perf/sps",
+}
+
+
+def runs(uri, experiment="curiosity"):
+    client = MlflowClient(uri)
+    exp = client.get_experiment_by_name(experiment)
+    return client, (client.search_runs([exp.experiment_id]) if exp else [])
+
+
+@pytest.mark.parametrize("feat", ["rf", "idf", "vae", "pixels"])
+def test_each_feat_trains_into_mlflow(tmp_path, store, feat):
+    out = cli([f"feat={feat}", "scale=smoke", "env.game=Pong", "seed=3"], cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-3000:]
+    client, found = runs(store)
+    assert len(found) == 1
+    run = found[0]
+    assert run.info.status == "FINISHED"
+    assert EXPECTED_TAGS <= set(run.data.tags)
+    assert (run.data.tags["env"], run.data.tags["feat"], run.data.tags["seed"]) == ("Pong", feat, "3")
+    assert len(run.data.tags["run_key"]) == 16
+    assert EXPECTED_METRICS <= set(run.data.metrics)
+    assert [m.step for m in client.get_metric_history(run.info.run_id, "perf/sps")] == [128, 256]
+    assert run.data.params["feat.kind"] == feat and run.data.params["scale.num_envs"] == "8"
+    artifacts = {a.path for a in client.list_artifacts(run.info.run_id)}
+    assert {"config.yaml", "curves", "checkpoints"} <= artifacts
+    assert [a.path for a in client.list_artifacts(run.info.run_id, "checkpoints")] == [run.data.tags["checkpoint"]]
+    curve = client.download_artifacts(run.info.run_id, "curves/curve.csv", str(tmp_path))
+    lines = open(curve).read().splitlines()
+    assert lines[0].startswith("update,step,frames,time_s") and len(lines) == 3
+    if feat == "rf":
+        assert run.data.metrics["loss/aux"] == 0.0
+
+
+def smoke_cfg(compose_cfg, *extra):
+    return validate(compose_cfg(["scale=smoke", "env_workers=0", "threads=1", *extra]))
+
+
+def curve_of(client, run_id, keys):
+    return {k: [(m.step, m.value) for m in client.get_metric_history(run_id, k)] for k in keys}
+
+
+def test_same_seed_same_first_updates(compose_cfg, store):
+    keys = sorted(EXPECTED_METRICS - {"perf/sps"})
+    assert train(smoke_cfg(compose_cfg, "feat=idf", "tracking.experiment=a")) == "finished"
+    assert train(smoke_cfg(compose_cfg, "feat=idf", "tracking.experiment=b")) == "finished"
+    assert train(smoke_cfg(compose_cfg, "feat=idf", "tracking.experiment=c", "seed=1")) == "finished"
+    (client, [a]), (_, [b]), (_, [c]) = runs(store, "a"), runs(store, "b"), runs(store, "c")
+    curve_a, curve_b = curve_of(client, a.info.run_id, keys), curve_of(client, b.info.run_id, keys)
+    assert curve_a == curve_b
+    assert curve_a != curve_of(client, c.info.run_id, keys)
+
+
+def test_finished_run_is_not_trained_again(compose_cfg, store, caplog):
+    cfg = smoke_cfg(compose_cfg)
+    assert train(cfg) == "finished"
+    assert train(cfg) == "already finished"
+    client, found = runs(store)
+    assert len(found) == 1 and found[0].info.status == "FINISHED"
+
+
+def test_kill_9_then_rerun_resumes_with_continuous_metric_steps(tmp_path, store):
+    args = ["scale=smoke", "scale.total_steps=1536", "checkpoint_minutes=0", "progress=false"]  # 12 updates
+    proc = cli(args, cwd=tmp_path, background=True)
+    client = MlflowClient(store)
+    deadline = time.time() + 240
+    killed_at = None
+    while time.time() < deadline and proc.poll() is None:
+        exp = client.get_experiment_by_name("curiosity")
+        found = client.search_runs([exp.experiment_id]) if exp else []
+        tag = found[0].data.tags.get("checkpoint", "") if found else ""
+        if tag and int(tag[-10:-3]) >= 3:
+            os.kill(proc.pid, signal.SIGKILL)
+            killed_at = int(tag[-10:-3])
+            break
+        time.sleep(0.2)
+    proc.wait(timeout=30)
+    assert killed_at is not None, "the run finished before it could be killed"
+    (run,) = client.search_runs([client.get_experiment_by_name("curiosity").experiment_id])
+    assert run.info.status == "RUNNING"  # died without a chance to say so
+    partial = [m.step for m in client.get_metric_history(run.info.run_id, "perf/sps")]
+    assert partial and partial[-1] < 1536
+
+    out = cli(args, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "resumed from update" in out.stderr + out.stdout
+    (after,) = client.search_runs([client.get_experiment_by_name("curiosity").experiment_id])
+    assert after.info.run_id == run.info.run_id and after.info.status == "FINISHED"
+    for key in ("perf/sps", "int/reward_mean", "loss/total"):
+        steps = [m.step for m in client.get_metric_history(run.info.run_id, key)]
+        assert sorted(steps) == [128 * k for k in range(1, 13)], key  # none missing, none twice
+    assert len(client.list_artifacts(run.info.run_id, "checkpoints")) == 1
+
+    again = cli(args, cwd=tmp_path)
+    assert again.returncode == 0 and "already finished" in again.stderr + again.stdout
+    assert len(client.search_runs([client.get_experiment_by_name("curiosity").experiment_id])) == 1
+
+
+def test_video_artifact(tmp_path, store):
+    out = cli(["scale=smoke", "video.enabled=true", "video.max_steps=50"], cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-3000:]
+    client, [run] = runs(store)
+    [video] = client.list_artifacts(run.info.run_id, "video")
+    assert video.path == "video/agent.mp4" and video.file_size > 1000
