@@ -1,10 +1,19 @@
 #!/usr/bin/env bash
 # Installs curiosity into ./.venv (created if missing). Safe to re-run.
+#   bash install.sh             Python packages: torch, the project, its launchers and test tools
+#   bash install.sh --services  also the Debian packages the service tests start on 127.0.0.1
+#                               (PostgreSQL, SLURM with munge); needs root and apt-get
 # torch==2.13.0 goes first: it is a CPU wheel on this project's machines, and an unpinned torch
 # would pull a multi-GB CUDA build. On a GPU node, install your CUDA torch first instead; any
 # torch >=2.4,<3 satisfies the project.
 set -euo pipefail
 cd "$(dirname "$0")"
+if [ "${1:-}" = "--services" ]; then
+  export DEBIAN_FRONTEND=noninteractive
+  apt-get update -qq
+  apt-get install -y -qq postgresql slurm-wlm munge > /dev/null
+  echo "installed PostgreSQL, SLURM and munge"
+fi
 PYTHON=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PYTHON" -m venv .venv
 .venv/bin/python -m pip install --quiet --upgrade pip

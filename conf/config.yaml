@@ -11,6 +11,7 @@ defaults:
   - agent: curiosity
   - scale: paper
   - tracking: local
+  - override hydra/launcher: joblib   # multirun jobs in parallel on this machine (hydra/launcher=basic: one by one)
 
 seed: 0
 device: auto
@@ -18,6 +19,14 @@ threads: 0
 env_workers: -1
 checkpoint_minutes: 5.0
 progress: true
+dry_run: false
 video:
   enabled: true
   max_steps: 1000
+
+# joblib runs one job per core at once (hydra.launcher.n_jobs=N for N); each job then gets
+# cores / N torch threads and env workers (curiosity/sweep.py: share_machine).
+hydra:
+  callbacks:
+    sweep:           # multiruns: one MLflow parent run per sweep, and a summary of failed jobs at the end
+      _target_: curiosity.sweep.SweepCallback

@@ -64,3 +64,15 @@ class Agent(nn.Module):
     def segment_inputs(self, obs: torch.Tensor, last_obs: torch.Tensor) -> torch.Tensor:
         """Normalised [x_{e,t} for e, t] + [x_{e,last} for e]: the layout encode() and split_next() expect."""
         return self.obs_norm(torch.cat([obs.flatten(0, 1), last_obs]))
+
+
+class RandomAgent(nn.Module):
+    """Uniform random actions through the same rollout path as PPO (zero logits, zero values)."""
+
+    def __init__(self, num_actions: int):
+        super().__init__()
+        self.num_actions = num_actions
+        self.obs_norm = nn.Identity()
+
+    def policy(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return torch.zeros(x.shape[0], self.num_actions, device=x.device), torch.zeros(x.shape[0], device=x.device)

@@ -30,6 +30,11 @@ class Feat(Enum):
     pixels = "pixels"  # normalised pixels, action-conditioned U-Net dynamics
 
 
+class PolicyKind(Enum):
+    ppo = "ppo"  # PPO on the mixed reward
+    random = "random"  # uniform random actions: the baseline of the win-rate tables; nothing is trained
+
+
 @dataclass
 class EnvConfig:
     """Base of every environment family; `kind` picks the factory in `curiosity.envs.FAMILIES`."""
@@ -63,6 +68,7 @@ class AgentConfig:
     """What PPO optimises. Defaults are the paper's (reference §7)."""
 
     name: str = "curiosity"
+    policy: PolicyKind = PolicyKind.ppo
     ext_coeff: float = 0.0
     int_coeff: float = 1.0
     use_dones: bool = False  # False: 'death is not the end', GAE bootstraps through resets
@@ -116,6 +122,7 @@ class Config:
     env_workers: int = -1  # processes stepping the envs; -1: one per core (at most num_envs); 0: in-process
     checkpoint_minutes: float = 5.0  # 0: after every update
     progress: bool = True  # progress bar on a terminal; one log line per update otherwise
+    dry_run: bool = False  # print what each job would do (env, feat, seed, run_key, MLflow state) and exit
 
 
 def register_configs() -> None:
@@ -128,14 +135,20 @@ register_configs()
 
 # Keys that change how a run executes or where it is recorded, never what it learns: they stay out
 # of the run key, so the same experiment resumes on another device or with another worker count.
-VOLATILE_KEYS = ("tracking", "video", "device", "threads", "env_workers", "checkpoint_minutes", "progress")
+VOLATILE_KEYS = ("tracking", "video", "device", "threads", "env_workers", "checkpoint_minutes", "progress", "dry_run")
 
 
 def run_key(cfg: Config) -> str:
-    """A short hash of everything that defines the experiment (the resolved config minus VOLATILE_KEYS)."""
+    """A short hash of everything that defines the experiment (the resolved config minus VOLATILE_KEYS).
+
+    A random agent learns nothing, so only the env, the budget and the seed define it: one random
+    baseline per game and seed, whichever feat or PPO setting a sweep crosses it with.
+    """
     data = to_plain(cfg)
     for key in VOLATILE_KEYS:
         data.pop(key, None)
+    if cfg.agent.policy == PolicyKind.random:
+        data = {"env": data["env"], "scale": data["scale"], "seed": data["seed"], "agent": data["agent"]["name"]}
     blob = json.dumps(data, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 

@@ -29,6 +29,7 @@ log = logging.getLogger(__name__)
 
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")  # no network here; it costs ~1 s per process
 CHECKPOINT_TAG = "checkpoint"
+PARENT_RUN_ENV = "CURIOSITY_PARENT_RUN_ID"  # set by the sweep callback: the sweep's parent run
 ALWAYS_LOGGED = "perf/sps"  # present at every step: the highest step logged is read from it
 CHECKPOINT_NAME = "checkpoint-{:07d}.pt"
 NOT_METRICS = ("step", "update", "frames", "time_s")  # curve-row columns that index a row rather than measure
@@ -101,20 +102,37 @@ def git_sha() -> str:
         return "unknown"
 
 
-def find_runs(client: MlflowClient, experiment_id: str, run_key: str) -> list:
-    return client.search_runs(
+def find_run(client: MlflowClient, experiment_id: str, run_key: str):
+    """(state, run) of an experiment identity: ('finished', run), ('resumable', newest run) or ('new', None)."""
+    runs = client.search_runs(
         [experiment_id], f"tags.run_key = '{run_key}'", order_by=["attributes.start_time DESC"], max_results=50
     )
+    finished = [r for r in runs if r.info.status == "FINISHED"]
+    if finished:
+        return "finished", finished[0]
+    return ("resumable", runs[0]) if runs else ("new", None)
+
+
+def lookup_state(uri: str, experiment: str, run_key: str) -> str:
+    """What a launch would do with this run_key, without creating a store, an experiment or a run."""
+    db = sqlite_path(uri)
+    if db is not None and not db.exists():
+        return "new"
+    client = MlflowClient(uri)
+    exp = client.get_experiment_by_name(experiment)
+    return "new" if exp is None else find_run(client, exp.experiment_id, run_key)[0]
 
 
 class Tracker:
-    """The MLflow run of one experiment identity: new, resumable (not FINISHED), or finished.
+    """The MLflow run of one experiment identity: new, resumable (never FINISHED), or finished.
 
     Use as a context manager: on exit it marks the run FAILED (exception) or KILLED (Ctrl-C)
     unless finish() was called.
     """
 
-    def __init__(self, cfg: TrackingConfig, run_key: str, run_name: str, tags: dict[str, str]):
+    def __init__(
+        self, cfg: TrackingConfig, run_key: str, run_name: str, tags: dict[str, str], parent_run_id: str | None = None
+    ):
         self.uri = tracking_uri(cfg)
         self.run_key = run_key
         self.experiment_id = prepare_experiment(self.uri, cfg.experiment)
@@ -127,16 +145,15 @@ class Tracker:
             if not self._exit_stack.enter_context(_flock(lock, blocking=False)):
                 self._exit_stack.close()
                 raise RunInProgress(f"run_key {run_key} is being trained by another process on this machine")
-        runs = find_runs(self.client, self.experiment_id, run_key)
-        finished = [r for r in runs if r.info.status == "FINISHED"]
-        if finished:
-            self.state, run = "finished", finished[0]
-        elif runs:
-            self.state, run = "resume", runs[0]
+        self.state, run = find_run(self.client, self.experiment_id, run_key)
+        if self.state == "resumable":
             self.client.update_run(run.info.run_id, status="RUNNING")
-        else:
-            self.state = "new"
-            run = self.client.create_run(self.experiment_id, run_name=run_name, tags={**tags, "run_key": run_key})
+        elif self.state == "new":
+            tags = {**tags, "run_key": run_key}
+            if parent_run_id:
+                tags["mlflow.parentRunId"] = parent_run_id
+                tags["sweep"] = self.client.get_run(parent_run_id).data.tags.get("sweep", "")
+            run = self.client.create_run(self.experiment_id, run_name=run_name, tags=tags)
         self.run_id = run.info.run_id
         self.run = run
         self._done = self.state == "finished"

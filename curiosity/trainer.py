@@ -9,7 +9,6 @@ from __future__ import annotations
 import csv
 import logging
 import math
-import os
 import random
 import sys
 import tempfile
@@ -21,23 +20,20 @@ import torch
 from omegaconf import OmegaConf
 from tqdm import tqdm
 
-from curiosity.agent import Agent
-from curiosity.config import Config, flatten, run_key, to_plain
+from curiosity.agent import Agent, RandomAgent
+from curiosity.config import AgentConfig, Config, PolicyKind, flatten, run_key, to_plain
 from curiosity.envs import env_fn, env_label, make_vec_env, random_agent_obs_stats
 from curiosity.episodes import EpisodeStats
 from curiosity.ppo import explained_variance, gae, normalize_advantages, ppo_update
 from curiosity.reward import RewardNormalizer, intrinsic_reward, mix_rewards
-from curiosity.rollout import RolloutCollector
+from curiosity.rollout import Rollout, RolloutCollector
+from curiosity.sweep import available_cores
 from curiosity.tracking import Tracker, git_sha
 from curiosity.video import record_video
 
 log = logging.getLogger(__name__)
 
 CHECKPOINT_VERSION = 1
-
-
-def available_cores() -> int:
-    return len(os.sched_getaffinity(0))
 
 
 def resolve_device(name: str) -> torch.device:
@@ -85,20 +81,23 @@ def write_curve(rows: list[dict], path: Path) -> None:
         writer.writerows(rows)
 
 
-def train(cfg: Config) -> str:
-    """Train one run to its budget. Returns 'finished' or 'already finished'."""
+def train(cfg: Config, parent_run_id: str | None = None) -> str:
+    """Train one run to its budget (a child of `parent_run_id` if new). Returns 'finished' or 'already finished'."""
     key = run_key(cfg)
     label = env_label(cfg.env)
+    learning = cfg.agent.policy == PolicyKind.ppo
+    feat = cfg.feat.kind.value if learning else "none"
     tags = {
         "env": label,
         "env_family": cfg.env.kind,
-        "feat": cfg.feat.kind.value,
+        "feat": feat,
         "agent": cfg.agent.name,
         "scale": cfg.scale.name,
         "seed": str(cfg.seed),
         "git_sha": git_sha(),
     }
-    with Tracker(cfg.tracking, key, f"{label}-{cfg.feat.kind.value}-s{cfg.seed}", tags) as tracker:
+    name = f"{label}-{feat if learning else cfg.agent.name}-s{cfg.seed}"
+    with Tracker(cfg.tracking, key, name, tags, parent_run_id) as tracker:
         log.info("MLflow store %s (run %s, run_key %s)", tracker.uri, tracker.run_id, key)
         log.info("dashboard: mlflow ui --backend-store-uri %s", tracker.uri)
         if tracker.state == "finished":
@@ -110,30 +109,34 @@ def train(cfg: Config) -> str:
 
 
 def _train(cfg: Config, tracker: Tracker) -> None:
-    threads = cfg.threads or available_cores()
-    torch.set_num_threads(threads)
+    torch.set_num_threads(cfg.threads or available_cores())
     device = resolve_device(cfg.device)
     scale, agent_cfg = cfg.scale, cfg.agent
+    learning = agent_cfg.policy == PolicyKind.ppo
     batch = scale.num_envs * scale.num_steps
     num_updates = math.ceil(scale.total_steps / batch)
 
     # -- set-up, or restore everything from the last checkpoint ----------------------------------
     rng = seed_everything(cfg.seed)
     with tempfile.TemporaryDirectory() as tmp:
-        ckpt_path = tracker.checkpoint_path(tmp) if tracker.state == "resume" else None
+        ckpt_path = tracker.checkpoint_path(tmp) if tracker.state == "resumable" else None
         ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True) if ckpt_path else None
     start_update = ckpt["update"] if ckpt else 0
     workers = cfg.env_workers if cfg.env_workers >= 0 else min(scale.num_envs, available_cores())
     envs = make_vec_env(cfg.env, env_seeds(cfg.seed, start_update, scale.num_envs), workers)
     try:
-        if ckpt is None:
-            ob_mean, ob_std = random_agent_obs_stats(env_fn(cfg.env), scale.obs_norm_steps, cfg.seed)
+        optimizer = reward_norm = None
+        if not learning:
+            agent = RandomAgent(envs.num_actions)
         else:
-            ob_mean, ob_std = np.zeros(envs.observation_shape, np.float32), 1.0  # overwritten by the state dict
-        agent = Agent(envs.observation_shape, envs.num_actions, cfg.feat, ob_mean, ob_std).to(device)
-        trainable = [p for p in agent.parameters() if p.requires_grad]
-        optimizer = torch.optim.Adam(trainable, lr=agent_cfg.lr)  # TF defaults: betas (0.9, 0.999), eps 1e-8
-        reward_norm = RewardNormalizer(agent_cfg.gamma)
+            if ckpt is None:
+                ob_mean, ob_std = random_agent_obs_stats(env_fn(cfg.env), scale.obs_norm_steps, cfg.seed)
+            else:
+                ob_mean, ob_std = np.zeros(envs.observation_shape, np.float32), 1.0  # the state dict has them
+            agent = Agent(envs.observation_shape, envs.num_actions, cfg.feat, ob_mean, ob_std).to(device)
+            trainable = [p for p in agent.parameters() if p.requires_grad]
+            optimizer = torch.optim.Adam(trainable, lr=agent_cfg.lr)  # TF defaults: betas (0.9, 0.999), eps 1e-8
+            reward_norm = RewardNormalizer(agent_cfg.gamma)
         episodes = EpisodeStats()
         curve: list[dict] = []
         elapsed = 0.0
@@ -141,9 +144,10 @@ def _train(cfg: Config, tracker: Tracker) -> None:
             tracker.log_params(flatten(to_plain(cfg)))
             _log_config(tracker, cfg)
         else:
-            agent.load_state_dict(ckpt["agent"])
-            optimizer.load_state_dict(ckpt["optimizer"])
-            reward_norm.load_state_dict(ckpt["reward_norm"], device)
+            if learning:
+                agent.load_state_dict(ckpt["agent"])
+                optimizer.load_state_dict(ckpt["optimizer"])
+                reward_norm.load_state_dict(ckpt["reward_norm"], device)
             episodes.load_state_dict(ckpt["episodes"])
             restore_rng(ckpt["rng"], rng)
             curve, elapsed = ckpt["curve"], ckpt["elapsed_s"]
@@ -174,13 +178,16 @@ def _train(cfg: Config, tracker: Tracker) -> None:
                 "update": update,
                 "steps": update * batch,
                 "elapsed_s": elapsed,
-                "agent": agent.state_dict(),
-                "optimizer": optimizer.state_dict(),
-                "reward_norm": reward_norm.state_dict(),
                 "episodes": episodes.state_dict(),
                 "rng": rng_state(rng),
                 "curve": curve,
             }
+            if learning:
+                state |= {
+                    "agent": agent.state_dict(),
+                    "optimizer": optimizer.state_dict(),
+                    "reward_norm": reward_norm.state_dict(),
+                }
             tracker.save_checkpoint(lambda path: torch.save(state, path), update)
             tracker.log_rows([row for row in curve if row["step"] > flushed])
             flushed = curve[-1]["step"] if curve else flushed
@@ -188,34 +195,14 @@ def _train(cfg: Config, tracker: Tracker) -> None:
                 write_curve(curve, Path(tmp) / "curve.csv")
                 tracker.log_artifact(Path(tmp) / "curve.csv", "curves")
 
-        # -- the loop: rollout -> reward -> update ----------------------------------------------
+        # -- the loop: rollout, then learn from it (reward -> update) ---------------------------
         for update in range(start_update + 1, num_updates + 1):
-            t0 = time.perf_counter()
+            start = time.perf_counter()
             rollout = collector.collect(agent)
-            t1 = time.perf_counter()
-
-            intrinsic = intrinsic_reward(agent, rollout)
-            rewards = mix_rewards(rollout.ext_rewards, intrinsic.rewards, agent_cfg.ext_coeff, agent_cfg.int_coeff)
-            if agent_cfg.norm_rew:
-                rewards = reward_norm(rewards)
-            advantages, returns = gae(
-                rewards,
-                rollout.values,
-                rollout.last_values,
-                rollout.dones,
-                agent_cfg.gamma,
-                agent_cfg.gae_lambda,
-                agent_cfg.use_dones,
-            )
-            adv_mean = advantages.mean().item()
-            if agent_cfg.norm_adv:
-                advantages = normalize_advantages(advantages)
-            t2 = time.perf_counter()
-
-            losses = ppo_update(agent, optimizer, rollout, advantages, returns, intrinsic.features, agent_cfg, rng)
-            t3 = time.perf_counter()
-
-            elapsed += t3 - t0
+            rollout_s = time.perf_counter() - start
+            metrics = learn(agent, optimizer, reward_norm, rollout, agent_cfg, rng) if learning else {}
+            seconds = time.perf_counter() - start
+            elapsed += seconds
             steps = update * batch
             row = {
                 "update": update,
@@ -223,37 +210,64 @@ def _train(cfg: Config, tracker: Tracker) -> None:
                 "frames": steps * frame_skip,
                 "time_s": elapsed,
                 **episodes.add(rollout.episodes),
-                "int/reward_mean": intrinsic.rewards.mean().item(),
-                "int/reward_std": intrinsic.rewards.std(unbiased=False).item(),
-                "int/norm_std": reward_norm.rms.var**0.5,
-                "feat/variance": intrinsic.feature_variance,
-                **{f"loss/{k}": losses[k] for k in ("policy", "value", "entropy", "aux", "dynamics", "total")},
-                "ppo/approx_kl": losses["approx_kl"],
-                "ppo/clipfrac": losses["clipfrac"],
-                "ppo/explained_variance": explained_variance(rollout.values, returns),
-                "ppo/adv_mean": adv_mean,
-                "ppo/return_mean": returns.mean().item(),
-                "perf/sps": batch / (t3 - t0),
-                "perf/rollout_s": t1 - t0,
+                **metrics,
+                "perf/sps": batch / seconds,
+                "perf/rollout_s": rollout_s,
                 "perf/env_s": rollout.env_seconds,
-                "perf/reward_s": t2 - t1,
-                "perf/update_s": t3 - t2,
             }
             curve.append(row)
             _report(bar, row, batch)
-
             if update == num_updates or time.monotonic() - last_save >= cfg.checkpoint_minutes * 60:
                 save(update)
                 last_save = time.monotonic()
         bar.close()
 
-        if cfg.video.enabled:
+        if cfg.video.enabled and learning:
             with tempfile.TemporaryDirectory() as tmp:
                 info = record_video(agent, cfg.env, Path(tmp) / "agent.mp4", cfg.video.max_steps, cfg.seed, device)
                 tracker.log_artifact(Path(tmp) / "agent.mp4", "video")
             log.info("gameplay video: %d steps, return %.1f (artifact video/agent.mp4)", info["steps"], info["return"])
     finally:
         envs.close()
+
+
+def learn(
+    agent: Agent,
+    optimizer: torch.optim.Optimizer,
+    reward_norm: RewardNormalizer,
+    rollout: Rollout,
+    cfg: AgentConfig,
+    rng: np.random.Generator,
+) -> dict[str, float]:
+    """Reward (with the pre-update networks), advantages, then the PPO epochs; returns this update's metrics."""
+    start = time.perf_counter()
+    intrinsic = intrinsic_reward(agent, rollout)
+    rewards = mix_rewards(rollout.ext_rewards, intrinsic.rewards, cfg.ext_coeff, cfg.int_coeff)
+    if cfg.norm_rew:
+        rewards = reward_norm(rewards)
+    advantages, returns = gae(
+        rewards, rollout.values, rollout.last_values, rollout.dones, cfg.gamma, cfg.gae_lambda, cfg.use_dones
+    )
+    adv_mean = advantages.mean().item()
+    if cfg.norm_adv:
+        advantages = normalize_advantages(advantages)
+    reward_s = time.perf_counter() - start
+
+    losses = ppo_update(agent, optimizer, rollout, advantages, returns, intrinsic.features, cfg, rng)
+    return {
+        "int/reward_mean": intrinsic.rewards.mean().item(),
+        "int/reward_std": intrinsic.rewards.std(unbiased=False).item(),
+        "int/norm_std": reward_norm.rms.var**0.5,
+        "feat/variance": intrinsic.feature_variance,
+        **{f"loss/{k}": losses[k] for k in ("policy", "value", "entropy", "aux", "dynamics", "total")},
+        "ppo/approx_kl": losses["approx_kl"],
+        "ppo/clipfrac": losses["clipfrac"],
+        "ppo/explained_variance": explained_variance(rollout.values, returns),
+        "ppo/adv_mean": adv_mean,
+        "ppo/return_mean": returns.mean().item(),
+        "perf/reward_s": reward_s,
+        "perf/update_s": time.perf_counter() - start - reward_s,
+    }
 
 
 def _log_config(tracker: Tracker, cfg: Config) -> None:
@@ -265,6 +279,7 @@ def _log_config(tracker: Tracker, cfg: Config) -> None:
 
 def _report(bar: tqdm, row: dict, batch: int) -> None:
     ret = row.get("ext/return_mean", float("nan"))
+    int_rew = row.get("int/reward_mean", float("nan"))
     if bar.disable:
         log.info(
             "update %d  steps %d  sps %.0f  ext return %.2f  int reward %.4g",
@@ -272,8 +287,8 @@ def _report(bar: tqdm, row: dict, batch: int) -> None:
             row["step"],
             row["perf/sps"],
             ret,
-            row["int/reward_mean"],
+            int_rew,
         )
     else:
-        bar.set_postfix(sps=f"{row['perf/sps']:.0f}", ext_ret=f"{ret:.2f}", int_rew=f"{row['int/reward_mean']:.3g}")
+        bar.set_postfix(sps=f"{row['perf/sps']:.0f}", ext_ret=f"{ret:.2f}", int_rew=f"{int_rew:.3g}")
         bar.update(batch)

@@ -41,5 +41,8 @@ def cli(args, cwd, timeout=300, **popen):
     env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true", "HYDRA_FULL_ERROR": "0"}
     cmd = [sys.executable, str(ROOT / "run.py"), *args, f"hydra.run.dir={cwd}/outputs/${{now:%H-%M-%S-%f}}"]
     if popen.pop("background", False):
-        return subprocess.Popen(cmd, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        # Its own process group, so a test can kill it with every worker it started.
+        return subprocess.Popen(
+            cmd, cwd=cwd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+        )
     return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)

@@ -114,6 +114,10 @@ class VecEnv:
         if num_workers == 0:
             self._group = EnvGroup([env_fn() for _ in seeds], seeds, self.obs)
             return
+        if mp.get_start_method(allow_none=True) not in mp.get_all_start_methods():
+            # Inside a joblib (loky) worker the global start method is 'loky', which spawned children
+            # inherit and cannot resolve; nothing else in this process starts processes.
+            mp.set_start_method("spawn", force=True)
         ctx = mp.get_context("spawn")  # never fork a process that holds torch threads
         bounds = np.linspace(0, self.num_envs, min(num_workers, self.num_envs) + 1).astype(int)
         self._slices = list(zip(bounds[:-1], bounds[1:]))

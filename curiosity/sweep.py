@@ -1,0 +1,172 @@
+"""What a multirun adds to single runs: a parent MLflow run, dry runs, per-job CPU shares, a summary.
+
+Hydra does the sweeping (BasicSweeper over `hydra.sweeper.params` and the command line) and the
+launching (joblib locally, submitit for SLURM, Ray); nothing here schedules jobs. Jobs are
+idempotent on their own (run_key: FINISHED skipped, interrupted resumed), so re-launching a sweep
+finishes only what is missing.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import traceback
+from pathlib import Path
+from typing import Any
+
+from hydra.core.hydra_config import HydraConfig
+from hydra.experimental.callback import Callback
+from hydra.types import RunMode
+from mlflow import MlflowClient
+from omegaconf import DictConfig, OmegaConf
+
+from curiosity.config import VOLATILE_KEYS, Config, PolicyKind, TrackingConfig, run_key
+from curiosity.tracking import PARENT_RUN_ENV, git_sha, lookup_state, prepare_experiment, tracking_uri
+
+log = logging.getLogger(__name__)
+
+OUTCOME_FILE = "outcome.json"
+PARENT_FILE = "mlflow_parent_run_id"
+
+
+def available_cores() -> int:
+    """Cores this process may use: its affinity, or its SLURM allocation when SLURM does not pin CPUs."""
+    cores = len(os.sched_getaffinity(0))
+    slurm = os.environ.get("SLURM_CPUS_PER_TASK")
+    return min(cores, int(slurm)) if slurm and slurm.isdigit() else cores
+
+
+def is_multirun() -> bool:
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+
+
+def cpu_share(launcher: DictConfig, cores: int) -> int:
+    """How many of this machine's cores one job of the sweep may use, given how the launcher runs jobs."""
+    target = str(launcher.get("_target_", ""))
+    if "joblib" in target:  # n_jobs at once; -1 is every core, -2 all but one, ...
+        n = int(launcher.get("n_jobs", -1))
+        return max(1, cores // max(1, cores + 1 + n if n < 0 else n))
+    if "ray" in target.lower():  # Ray schedules by the task's num_cpus (1 unless set)
+        return max(1, int(OmegaConf.select(launcher, "ray.remote.num_cpus") or 1))
+    if "submitit" in target:  # SLURM gives each job its allocation; submitit_local runs every job at once
+        return max(1, int(launcher.get("cpus_per_task") or 1)) if "Local" in target else cores
+    return cores  # the basic launcher runs one job at a time
+
+
+def share_machine(cfg: Config, cores: int) -> Config:
+    """Resolve threads=0 and env_workers=-1 so parallel jobs split the cores instead of oversubscribing."""
+    share = cpu_share(HydraConfig.get().launcher, cores) if is_multirun() else cores
+    if cfg.threads == 0:
+        cfg.threads = share
+    if cfg.env_workers < 0:
+        cfg.env_workers = min(cfg.scale.num_envs, share)
+    return cfg
+
+
+def describe(cfg: Config) -> str:
+    from curiosity.envs import env_label
+
+    feat = cfg.feat.kind.value if cfg.agent.policy == PolicyKind.ppo else "none"
+    return f"env={env_label(cfg.env)} feat={feat} agent={cfg.agent.name} seed={cfg.seed}"
+
+
+def dry_run(cfg: Config) -> str:
+    """One line: what this job is and what a real launch would do with it. Creates nothing."""
+    key = run_key(cfg)
+    state = lookup_state(tracking_uri(cfg.tracking), cfg.tracking.experiment, key)
+    print(f"dry-run {describe(cfg)} scale={cfg.scale.name} run_key={key} state={state}", flush=True)
+    return state
+
+
+def parent_run_id() -> str | None:
+    """The sweep's parent run: from the launching process's environment, else from the sweep dir."""
+    if os.environ.get(PARENT_RUN_ENV):
+        return os.environ[PARENT_RUN_ENV]
+    if is_multirun():
+        path = Path(HydraConfig.get().sweep.dir, PARENT_FILE)
+        return path.read_text().strip() if path.exists() else None
+    return None
+
+
+def record_outcome(status: str, cfg: Config | None = None, error: BaseException | None = None) -> None:
+    """Leave this job's outcome in its output dir, where the sweep summary looks for it."""
+    hc = HydraConfig.get()
+    outcome: dict[str, Any] = {"job": hc.job.num, "overrides": list(hc.overrides.task), "status": status}
+    if cfg is not None:
+        outcome |= {"cell": describe(cfg), "run_key": run_key(cfg)}
+    if error is not None:
+        outcome["error"] = f"{type(error).__name__}: {error}"
+        outcome["traceback"] = "".join(traceback.format_exception(error))
+    Path(hc.runtime.output_dir, OUTCOME_FILE).write_text(json.dumps(outcome, indent=1))
+
+
+def _params(config: DictConfig) -> dict:
+    """The sweeper params set by configs (env=atari48, a sweep file), as plain strings."""
+    params = config.hydra.sweeper.get("params")
+    return {} if params is None else OmegaConf.to_container(params, resolve=True)
+
+
+def sweep_key(config: DictConfig) -> str:
+    """Identity of a sweep: its primary config, its sweeper params and its command-line overrides.
+
+    Launch-only settings (launcher, dry_run, device, ...) are left out, so re-launching the same
+    sweep on another launcher finds the same parent run.
+    """
+    volatile = (*VOLATILE_KEYS, "hydra")
+    task = sorted(o for o in config.hydra.overrides.task if o.lstrip("+~").split("=")[0].split(".")[0] not in volatile)
+    blob = json.dumps({"config": config.hydra.job.config_name, "params": _params(config), "task": task}, sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:12]
+
+
+class SweepCallback(Callback):
+    """Before the jobs: create the store once and the sweep's parent run. After: list what failed."""
+
+    def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        if config.get("dry_run"):
+            return
+        try:
+            self._create_parent(config)
+        except Exception:  # Hydra would only warn; say plainly what the jobs will lack
+            log.exception("could not create the sweep's MLflow parent run; the jobs will run without one")
+
+    def _create_parent(self, config: DictConfig) -> None:
+        uri = tracking_uri(TrackingConfig(**OmegaConf.to_container(config.tracking, resolve=True)))
+        experiment_id = prepare_experiment(uri, config.tracking.experiment)  # creates a fresh SQLite store once
+        client = MlflowClient(uri)
+        key = sweep_key(config)
+        name = f"{config.hydra.job.config_name}-{key}"
+        found = client.search_runs([experiment_id], f"tags.sweep_key = '{key}' and tags.is_sweep = 'true'")
+        if found:
+            parent = found[0].info.run_id
+        else:
+            tags = {
+                "is_sweep": "true",
+                "sweep": name,
+                "sweep_key": key,
+                "overrides": " ".join(config.hydra.overrides.task)[:5000],
+                "sweeper_params": json.dumps(_params(config))[:5000],
+                "git_sha": git_sha(),
+            }
+            run = client.create_run(experiment_id, run_name=name, tags=tags)
+            parent = run.info.run_id
+            client.set_terminated(parent, "FINISHED")  # nothing depends on on_multirun_end, which a crash skips
+        os.environ[PARENT_RUN_ENV] = parent  # joblib, submitit and local Ray workers start after this and inherit it
+        sweep_dir = Path(config.hydra.sweep.dir)  # and for hosts that do not inherit it (shared file system)
+        sweep_dir.mkdir(parents=True, exist_ok=True)
+        (sweep_dir / PARENT_FILE).write_text(parent)
+        log.info("sweep %s: MLflow parent run %s in %s", name, parent, uri)
+
+    def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
+        outcomes = [json.loads(p.read_text()) for p in Path(config.hydra.sweep.dir).rglob(OUTCOME_FILE)]
+        counts: dict[str, int] = {}
+        for outcome in outcomes:
+            counts[outcome["status"]] = counts.get(outcome["status"], 0) + 1
+        summary = ", ".join(f"{n} {status}" for status, n in sorted(counts.items()))
+        print(f"sweep: {len(outcomes)} jobs: {summary}", flush=True)
+        failed = sorted((o for o in outcomes if o["status"] == "failed"), key=lambda o: o["job"])
+        for outcome in failed:
+            print(f"  FAILED job {outcome['job']} [{' '.join(outcome['overrides'])}]: {outcome['error']}", flush=True)
+        if failed:
+            raise SystemExit(f"{len(failed)} of {len(outcomes)} jobs failed (tracebacks in their outcome.json)")

@@ -1,0 +1,252 @@
+"""Study grids: env sets, sweep files, dry runs, parallel and cluster launchers, idempotent re-runs."""
+
+import itertools
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import yaml
+from mlflow import MlflowClient
+from omegaconf import OmegaConf
+
+from curiosity.config import AtariConfig
+from curiosity.envs import env_fn
+from curiosity.sweep import cpu_share
+from curiosity.tracking import prepare_experiment
+from tests.conftest import CONF, ROOT, cli
+from tests.services import mlflow_server, postgres, slurm_cluster
+
+
+def games_of(env_set: str) -> list[str]:
+    params = yaml.safe_load((CONF / "env" / f"{env_set}.yaml").read_text())["hydra"]["sweeper"]["params"]
+    return [g.strip() for g in params["env.game"].split(",")]
+
+
+ATARI48 = games_of("atari48")
+
+
+def test_env_sets():
+    assert len(ATARI48) == len(set(ATARI48)) == 48
+    assert "Hero" not in ATARI48 and "Pitfall" not in ATARI48
+    assert games_of("atari8") == [
+        "BeamRider", "Breakout", "MontezumaRevenge", "Pong", "Qbert", "Riverraid", "Seaquest", "SpaceInvaders"
+    ]  # fmt: skip
+    assert sorted(games_of("atari_sparse5")) == sorted(["Gravitar", "Freeway", "Venture", "PrivateEye", "MontezumaRevenge"])
+    assert set(games_of("atari8")) <= set(ATARI48) and set(games_of("atari_sparse5")) <= set(ATARI48)
+
+
+@pytest.mark.parametrize("game", ATARI48)
+def test_every_atari48_game_resolves_and_builds(game):
+    env = env_fn(AtariConfig(game=game))()
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (4, 84, 84)
+    env.step(0)
+    env.close()
+
+
+def grid_size(args=()) -> int:
+    """Jobs a multirun would launch: the product of the sweeper params (configs) and the CLI sweeps."""
+    cmd = [sys.executable, str(ROOT / "run.py"), *args, "--cfg", "hydra", "--package", "hydra.sweeper.params"]
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True, cwd=ROOT)
+    params = yaml.safe_load(out.stdout.split("\n", 1)[1]) or {}  # first line: '# @package hydra.sweeper.params'
+    for o in (a for a in args if "=" in a and not a.startswith("-")):
+        key, value = o.split("=", 1)
+        params[key] = value
+    return len(list(itertools.product(*[str(v).split(",") for v in params.values()])))
+
+
+def test_sweep_files_say_how_to_run_them_and_what_they_feed():
+    for path in sorted((ROOT / "sweeps").glob("*.yaml")):
+        head = path.read_text().splitlines()[:8]
+        assert any(f"-cn {path.stem}" in line for line in head), path
+        assert any("Feeds" in line for line in head), path
+        assert any("scale=laptop" in line for line in head), path
+
+
+def test_sweep_file_grid_sizes():
+    sweeps = str(ROOT / "sweeps")
+    assert grid_size(["-cd", sweeps, "-cn", "fig2"]) == 8 * 4 * 3
+    assert grid_size(["-cd", sweeps, "-cn", "atari48"]) == 48 * 2 * 2 * 3
+    assert grid_size(["-cd", sweeps, "-cn", "sparse"]) == 5 * 2 * 3
+    assert grid_size(["-cd", sweeps, "-cn", "fig2", "seed=0"]) == 8 * 4
+
+
+def runs_of(uri, experiment="curiosity"):
+    client = MlflowClient(uri)
+    exp = client.get_experiment_by_name(experiment)
+    runs = client.search_runs([exp.experiment_id]) if exp else []
+    parents = [r for r in runs if r.data.tags.get("is_sweep") == "true"]
+    children = [r for r in runs if r.data.tags.get("is_sweep") != "true"]
+    return client, parents, children
+
+
+@pytest.mark.slow
+def test_design_card_grid_dry_runs_to_192_jobs(tmp_path, store):
+    start = time.time()
+    out = cli(["-m", "feat=rf,idf,vae,pixels", "env=atari48", "dry_run=true"], cwd=tmp_path, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    lines = [line for line in out.stdout.splitlines() if line.startswith("dry-run ")]
+    assert len(lines) == 192
+    cells = {(line.split()[1], line.split()[2]) for line in lines}
+    assert len(cells) == 192 and ("env=Alien", "feat=vae") in cells
+    assert all("state=new" in line and "run_key=" in line and "seed=0" in line for line in lines)
+    assert "sweep: 192 jobs: 192 new" in out.stdout
+    assert not (tmp_path / "mlflow.db").exists()  # a dry run creates nothing
+    print(f"design-card dry run: {time.time() - start:.1f} s")
+
+
+@pytest.mark.slow
+def test_sweep_file_dry_run(tmp_path, store):
+    out = cli(["-cd", str(ROOT / "sweeps"), "-cn", "sparse", "dry_run=true", "scale=laptop"], cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-3000:]
+    lines = [line for line in out.stdout.splitlines() if line.startswith("dry-run ")]
+    assert len(lines) == 30 and all("scale=laptop" in line for line in lines)
+    assert {line.split()[3] for line in lines} == {"agent=extrinsic", "agent=ext_int"}
+
+
+SWEEP = ["-m", "scale=smoke", "env.game=Pong,Breakout", "feat=rf,idf", "progress=false"]
+
+
+@pytest.mark.slow
+def test_parallel_sweep_then_rerun_creates_nothing(tmp_path, store):
+    start = time.time()
+    out = cli(SWEEP, cwd=tmp_path)
+    elapsed = time.time() - start
+    assert out.returncode == 0, out.stderr[-3000:]
+    text = out.stdout + out.stderr
+    assert "database is locked" not in text and "OperationalError" not in text
+    assert "sweep: 4 jobs: 4 finished" in out.stdout
+    client, [parent], children = runs_of(store)
+    assert len(children) == 4 and all(r.info.status == "FINISHED" for r in children)
+    assert {r.data.tags["mlflow.parentRunId"] for r in children} == {parent.info.run_id}
+    assert {(r.data.tags["env"], r.data.tags["feat"]) for r in children} == set(
+        itertools.product(["Pong", "Breakout"], ["rf", "idf"])
+    )
+    assert parent.info.status == "FINISHED" and parent.data.tags["sweep"] == children[0].data.tags["sweep"]
+    print(f"4-job parallel sweep: {elapsed:.1f} s")
+
+    again = cli(SWEEP, cwd=tmp_path)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert "sweep: 4 jobs: 4 already finished" in again.stdout
+    _, parents, children_after = runs_of(store)
+    assert len(parents) == 1 and len(children_after) == 4
+
+
+@pytest.mark.slow
+def test_killed_sweep_rerun_finishes_only_the_rest(tmp_path, store):
+    sweep = [*SWEEP, "scale.total_steps=768", "checkpoint_minutes=0", "hydra.launcher.n_jobs=2"]
+    prepare_experiment(store, "curiosity")  # so that this test's polling client never races the migrations
+    proc = cli(sweep, cwd=tmp_path, background=True)
+    client = MlflowClient(store)
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None:
+        _, _, children = runs_of(store)
+        if any(r.info.status == "FINISHED" for r in children) and len(children) < 4:
+            break
+        time.sleep(0.5)
+    os.killpg(proc.pid, signal.SIGKILL)  # the launcher, its joblib workers and their env workers
+    proc.wait(timeout=30)
+    _, _, children = runs_of(store)
+    done_before = {r.info.run_id for r in children if r.info.status == "FINISHED"}
+    assert 1 <= len(done_before) < 4, [r.info.status for r in children]
+
+    out = cli(sweep, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-3000:]
+    _, parents, children = runs_of(store)
+    assert len(parents) == 1 and len(children) == 4
+    assert all(r.info.status == "FINISHED" for r in children)
+    for run in children:
+        steps = [m.step for m in client.get_metric_history(run.info.run_id, "perf/sps")]
+        assert sorted(steps) == [128 * k for k in range(1, 7)]
+    summary = next(line for line in out.stdout.splitlines() if line.startswith("sweep: 4 jobs"))
+    assert f"{len(done_before)} already finished" in summary
+
+
+@pytest.mark.slow
+def test_failed_cell_does_not_stop_the_others(tmp_path, store):
+    out = cli(["-m", "scale=smoke", "env.game=Pong,Breakot", "hydra.launcher.n_jobs=1"], cwd=tmp_path)
+    assert out.returncode != 0
+    assert "sweep: 2 jobs: 1 failed, 1 finished" in out.stdout
+    assert "FAILED job 1 [scale=smoke env.game=Breakot hydra.launcher.n_jobs=1]" in out.stdout or "env.game=Breakot" in out.stdout
+    assert "unknown Atari game env.game='Breakot'" in out.stdout
+    _, _, children = runs_of(store)
+    assert [r.data.tags["env"] for r in children] == ["Pong"] and children[0].info.status == "FINISHED"
+    outcome = json.loads(next(tmp_path.rglob("1/outcome.json")).read_text())
+    assert outcome["status"] == "failed" and "Breakot" in outcome["error"]
+
+
+@pytest.mark.slow
+def test_random_baseline_is_one_run_per_game_and_seed(tmp_path, store):
+    out = cli(["-m", "agent=random", "feat=rf,idf", "env.game=Pong", "scale=smoke", "hydra.launcher.n_jobs=1"], cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "sweep: 2 jobs: 1 already finished, 1 finished" in out.stdout
+    client, _, [run] = runs_of(store)
+    assert (run.data.tags["agent"], run.data.tags["feat"], run.info.run_name) == ("random", "none", "Pong-random-s0")
+    assert {"ext/episodes", "perf/sps"} <= set(run.data.metrics) and "loss/total" not in run.data.metrics
+
+
+def test_cpu_share_splits_cores_between_parallel_jobs():
+    joblib = "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher"
+    assert cpu_share(OmegaConf.create({"_target_": joblib, "n_jobs": -1}), 16) == 1
+    assert cpu_share(OmegaConf.create({"_target_": joblib, "n_jobs": 4}), 16) == 4
+    assert cpu_share(OmegaConf.create({"_target_": joblib, "n_jobs": -2}), 16) == 1
+    ray = {"_target_": "hydra_plugins.hydra_ray_launcher.ray_launcher.RayLauncher", "ray": {"remote": {"num_cpus": 3}}}
+    assert cpu_share(OmegaConf.create(ray), 16) == 3
+    assert cpu_share(OmegaConf.create({"_target_": "hydra._internal.core_plugins.basic_launcher.BasicLauncher"}), 16) == 16
+
+
+TWO_JOBS = ["-m", "scale=smoke", "env.game=Pong", "feat=rf,idf", "progress=false"]
+
+
+def assert_two_finished_children(uri):
+    _, [parent], children = runs_of(uri)
+    assert len(children) == 2 and all(r.info.status == "FINISHED" for r in children)
+    assert {r.data.tags["mlflow.parentRunId"] for r in children} == {parent.info.run_id}
+    return children
+
+
+@pytest.mark.slow
+def test_tracking_server_on_postgresql(tmp_path, monkeypatch):
+    with postgres() as db, mlflow_server(db, tmp_path / "artifacts") as uri:
+        monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+        out = cli([*TWO_JOBS, "tracking=server", f"tracking.uri={uri}"], cwd=tmp_path)
+        assert out.returncode == 0, out.stderr[-3000:]
+        children = assert_two_finished_children(uri)
+        client = MlflowClient(uri)
+        assert client.list_artifacts(children[0].info.run_id, "checkpoints")  # proxied through the server
+        assert list((tmp_path / "artifacts").rglob("checkpoint-*.pt"))
+        assert not (tmp_path / "mlflow.db").exists()
+
+
+@pytest.mark.slow
+def test_ray_launcher_local_instance(tmp_path, store):
+    ray = ["hydra/launcher=ray", "+hydra.launcher.ray.init.num_cpus=2", "+hydra.launcher.ray.init.include_dashboard=false"]
+    out = cli([*TWO_JOBS, *ray], cwd=tmp_path, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "Started a local Ray instance" in out.stdout + out.stderr
+    assert_two_finished_children(store)
+    leftover = subprocess.run(["pgrep", "-f", "raylet"], capture_output=True, text=True).stdout.split()
+    assert not leftover, "ray processes left behind"
+
+
+@pytest.mark.slow
+def test_submitit_slurm_launcher_on_a_one_node_cluster(tmp_path, store):
+    with slurm_cluster() as env:
+        slurm = ["hydra/launcher=submitit_slurm", "hydra.launcher.partition=test", "hydra.launcher.cpus_per_task=1"]
+        slurm += ["hydra.launcher.mem_gb=2", "hydra.launcher.timeout_min=10"]
+        proc = subprocess.run(
+            [*cli_cmd(tmp_path), *TWO_JOBS, *slurm], cwd=tmp_path, env={**env, "MLFLOW_TRACKING_URI": store},
+            capture_output=True, text=True, timeout=600,
+        )  # fmt: skip
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        assert_two_finished_children(store)
+        logs = "".join(p.read_text() for p in tmp_path.rglob("*_log.out"))
+        assert "SLURM" in logs or "submitit" in logs
+
+
+def cli_cmd(tmp_path):
+    return [sys.executable, str(ROOT / "run.py")]
