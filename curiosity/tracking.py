@@ -9,6 +9,7 @@ active run, which would leak between jobs that share a worker process.
 from __future__ import annotations
 
 import contextlib
+import csv
 import fcntl
 import logging
 import math
@@ -28,11 +29,13 @@ from curiosity.config import TrackingConfig
 log = logging.getLogger(__name__)
 
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")  # no network here; it costs ~1 s per process
+os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")  # checkpoint and curve downloads
 CHECKPOINT_TAG = "checkpoint"
 PARENT_RUN_ENV = "CURIOSITY_PARENT_RUN_ID"  # set by the sweep callback: the sweep's parent run
 ALWAYS_LOGGED = "perf/sps"  # present at every step: the highest step logged is read from it
 CHECKPOINT_NAME = "checkpoint-{:07d}.pt"
-NOT_METRICS = ("step", "update", "frames", "time_s")  # curve-row columns that index a row rather than measure
+CURVE_INDEX = ("update", "step", "frames", "time_s")  # curve-row columns that index a row rather than measure
+CURVE_ARTIFACT = "curves/curve.csv"
 
 
 class RunInProgress(RuntimeError):
@@ -196,10 +199,21 @@ class Tracker:
             Metric(key, float(value), now, int(row["step"]))
             for row in rows
             for key, value in row.items()
-            if key not in NOT_METRICS and not math.isnan(float(value))
+            if key not in CURVE_INDEX and not math.isnan(float(value))
         ]
         for i in range(0, len(metrics), 1000):
             self.client.log_batch(self.run_id, metrics=metrics[i : i + 1000])
+
+    def log_curve(self, rows: list[dict]) -> None:
+        """The whole learning curve as one CSV artifact: a row per update, every metric a column."""
+        keys = [*CURVE_INDEX, *sorted({k for row in rows for k in row} - set(CURVE_INDEX))]
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / Path(CURVE_ARTIFACT).name
+            with open(path, "w", newline="") as handle:
+                writer = csv.DictWriter(handle, fieldnames=keys)
+                writer.writeheader()
+                writer.writerows(rows)
+            self.log_artifact(path, str(Path(CURVE_ARTIFACT).parent))
 
     def last_logged_step(self) -> int:
         history = self.client.get_metric_history(self.run_id, ALWAYS_LOGGED)

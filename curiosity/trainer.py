@@ -6,7 +6,6 @@ normalisation) and ppo.py (advantages and the update).
 
 from __future__ import annotations
 
-import csv
 import logging
 import math
 import random
@@ -68,17 +67,6 @@ def restore_rng(state: dict, rng: np.random.Generator) -> None:
 def env_seeds(seed: int, start_update: int, num_envs: int) -> list[int]:
     """Independent seeds per env; a resumed run gets new ones so it does not replay its first episodes."""
     return [int(s) for s in np.random.SeedSequence([seed, start_update]).generate_state(num_envs)]
-
-
-CURVE_INDEX = ("update", "step", "frames", "time_s")
-
-
-def write_curve(rows: list[dict], path: Path) -> None:
-    keys = [*CURVE_INDEX, *sorted({k for row in rows for k in row} - set(CURVE_INDEX))]
-    with open(path, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=keys)
-        writer.writeheader()
-        writer.writerows(rows)
 
 
 def train(cfg: Config, parent_run_id: str | None = None) -> str:
@@ -191,9 +179,7 @@ def _train(cfg: Config, tracker: Tracker) -> None:
             tracker.save_checkpoint(lambda path: torch.save(state, path), update)
             tracker.log_rows([row for row in curve if row["step"] > flushed])
             flushed = curve[-1]["step"] if curve else flushed
-            with tempfile.TemporaryDirectory() as tmp:
-                write_curve(curve, Path(tmp) / "curve.csv")
-                tracker.log_artifact(Path(tmp) / "curve.csv", "curves")
+            tracker.log_curve(curve)
 
         # -- the loop: rollout, then learn from it (reward -> update) ---------------------------
         for update in range(start_update + 1, num_updates + 1):

@@ -1,0 +1,135 @@
+"""The paper's figures: one panel per environment, one line per method, standard-error bands.
+
+Every figure is `panels(study, metric)` or `iqm_curves(study)`; FIGURES lists what the CLI draws.
+A new environment family (Mario, two-player Pong, ...) plugs in by logging the same metrics, or
+by adding a FigureSpec for its own metric (e.g. episode length for two-player Pong).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from analysis.load import Study  # noqa: E402
+from analysis.stats import aligned, frame_grid, iqm, mean_se, stratified_bootstrap_ci  # noqa: E402
+from analysis.tables import RANDOM, RETURN, final_values  # noqa: E402
+
+COLORS = {"pixels": "tab:green", "rf": "tab:blue", "idf": "tab:orange", "vae": "tab:purple",
+          "random": "tab:gray", "extrinsic": "tab:red", "ext_int": "tab:brown"}  # fmt: skip
+LABELS = {"ext/return_mean": "extrinsic return", "ext/return_best": "best extrinsic return",
+          "ext/length_mean": "episode length", "env/visited_rooms": "rooms visited"}  # fmt: skip
+ORDER = ["pixels", "rf", "idf", "vae", "extrinsic", "ext_int", "random"]
+
+
+def _methods(study: Study, methods: list[str] | None) -> list[str]:
+    present = set(study.finished().method)
+    chosen = [m for m in (methods or sorted(present, key=lambda m: (ORDER.index(m) if m in ORDER else 99, m))) if m in present]
+    return chosen
+
+
+def _grid(n: int) -> tuple[int, int]:
+    cols = min(n, 3 if n <= 9 else 6)
+    return math.ceil(n / cols), cols
+
+
+def panels(study: Study, metric: str = RETURN, methods: list[str] | None = None, points: int = 100):
+    """Mean of `metric` over seeds vs frames with +-1 standard-error bands; a panel per env (sorted)."""
+    runs = study.finished()
+    methods = _methods(study, methods)
+    envs = sorted(runs[runs.method.isin(methods)].env.unique())
+    curves = study.curves[study.curves.metric == metric]
+    envs = [e for e in envs if curves.run_id.isin(runs[runs.env == e].run_id).any()]
+    if not envs:
+        return None
+    rows, cols = _grid(len(envs))
+    fig, axes = plt.subplots(rows, cols, figsize=(3.4 * cols, 2.6 * rows), squeeze=False)
+    for ax, env in zip(axes.flat, envs):
+        for method in methods:
+            ids = runs[(runs.env == env) & (runs.method == method)].run_id.tolist()
+            if not curves.run_id.isin(ids).any():
+                continue
+            grid = frame_grid(curves, ids, points)
+            mean, se, n = mean_se(aligned(curves, ids, metric, grid))
+            color = COLORS.get(method.split("#")[0])
+            ax.plot(grid, mean, label=f"{method} ({len(ids)})", color=color, lw=1.5)
+            if np.isfinite(se).any():
+                ax.fill_between(grid, mean - se, mean + se, color=color, alpha=0.25, lw=0)
+        ax.set_title(env, fontsize=10)
+        ax.set_xlabel("frames", fontsize=8)
+        ax.set_ylabel(LABELS.get(metric, metric), fontsize=8)
+        ax.tick_params(labelsize=7)
+    for ax in axes.flat[len(envs) :]:
+        ax.set_visible(False)
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, [label.split(" (")[0] for label in labels], loc="lower center", ncol=len(labels), frameon=False)
+    fig.suptitle(f"{study.name}: {LABELS.get(metric, metric)} (mean ± s.e. over seeds)", fontsize=11)
+    fig.tight_layout(rect=(0, 0.06, 1, 0.96))
+    return fig
+
+
+def iqm_curves(study: Study, metric: str = RETURN, points: int = 40, reps: int = 500, seed: int = 0):
+    """IQM over games x seeds of the normalised score vs frames, with stratified-bootstrap 95% bands.
+
+    Normalisation per game (0 = random agent, 1 = best method's mean final score); games without a
+    random baseline are left out. Needs every game to share the frame budget (grid = shortest run).
+    """
+    runs = study.finished()
+    finals = final_values(study, metric)
+    means = finals.groupby(["env", "method"]).final.mean()
+    envs = sorted(e for e in runs.env.unique() if (e, RANDOM) in means)
+    methods = [m for m in _methods(study, None) if m != RANDOM]
+    if not envs or not methods:
+        return None
+    curves = study.curves[study.curves.metric == metric]
+    grid = frame_grid(curves, runs[runs.env.isin(envs)].run_id.tolist(), points)
+    fig, ax = plt.subplots(figsize=(5, 3.4))
+    for method in methods:
+        per_game = {}
+        for env in envs:
+            ids = runs[(runs.env == env) & (runs.method == method)].run_id.tolist()
+            if ids:
+                random, best = means[(env, RANDOM)], means[env].max()
+                span = best - random if best - random > 0 else 1.0
+                per_game[env] = (aligned(curves, ids, metric, grid) - random) / span  # (seeds, points)
+        if not per_game:
+            continue
+        point, low, high = np.full(len(grid), np.nan), np.full(len(grid), np.nan), np.full(len(grid), np.nan)
+        for j in range(len(grid)):
+            scores = {g: v[:, j][~np.isnan(v[:, j])] for g, v in per_game.items()}
+            scores = {g: s for g, s in scores.items() if len(s)}
+            if scores:
+                point[j], low[j], high[j] = stratified_bootstrap_ci(scores, iqm, reps=reps, seed=seed)
+        color = COLORS.get(method.split("#")[0])
+        ax.plot(grid, point, label=method, color=color)
+        ax.fill_between(grid, low, high, color=color, alpha=0.25, lw=0)
+    ax.set_xlabel("frames")
+    ax.set_ylabel("IQM normalised score")
+    ax.set_title(f"{study.name}: IQM over {len(envs)} games (95% CI)", fontsize=10)
+    ax.legend(frameon=False, fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+@dataclass
+class FigureSpec:
+    name: str
+    caption: str
+    draw: object  # (study) -> matplotlib Figure | None (None: nothing to draw for this study)
+    kwargs: dict = field(default_factory=dict)
+
+
+FIGURES = [
+    FigureSpec("returns", "Mean extrinsic return vs frames, one panel per game (Figure 2; the 48-game figure)",
+               panels, {"metric": "ext/return_mean"}),
+    FigureSpec("best_returns", "Best extrinsic return so far (appendix)", panels, {"metric": "ext/return_best"}),
+    FigureSpec("episode_lengths", "Mean episode length (appendix)", panels, {"metric": "ext/length_mean"}),
+    FigureSpec("rooms", "Rooms visited in Montezuma's Revenge", panels, {"metric": "env/visited_rooms"}),
+    FigureSpec("iqm", "IQM of random-normalised returns across games, 95% stratified-bootstrap bands",
+               iqm_curves, {"metric": "ext/return_mean"}),
+]  # fmt: skip

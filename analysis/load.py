@@ -1,0 +1,245 @@
+"""From MLflow to tidy pandas frames: one row per run, and a long table of learning curves.
+
+Relies on the tracking schema in the README: tags env, feat, agent, seed, sweep, run_key; params
+are the flattened config; each run's curve is the artifact curves/curve.csv (metric history is the
+fallback). Curves are cached as Parquet, keyed by run id and the run's last update, so a second
+pass over a study reads nothing from the server.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import logging
+import re
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pandas as pd
+from mlflow import MlflowClient
+from mlflow.entities import Run
+
+from curiosity.config import VOLATILE_KEYS, TrackingConfig
+from curiosity.tracking import CHECKPOINT_TAG, CURVE_ARTIFACT, CURVE_INDEX, tracking_uri
+
+log = logging.getLogger(__name__)
+
+RUN_ID = re.compile(r"^[0-9a-f]{32}$")
+# Group options on the command line map to these params (each option file sets them to its own name).
+GROUP_PARAMS = {"feat": "feat.kind", "agent": "agent.name", "scale": "scale.name"}
+
+
+@dataclass
+class Study:
+    """The runs of a sweep or an experiment, their curves, and what is wrong or missing."""
+
+    name: str
+    runs: pd.DataFrame  # one row per run: identity, status, config (config.*), final metrics
+    curves: pd.DataFrame  # long: run_id, update, step, frames, time_s, metric, value
+    issues: list[str] = field(default_factory=list)
+    parent_run_id: str | None = None
+    uri: str = ""
+
+    def finished(self) -> pd.DataFrame:
+        return self.runs[self.runs.status == "FINISHED"]
+
+
+def method_of(agent: str, feat: str) -> str:
+    """What a study compares: the feature space for curiosity agents, else the agent (random, extrinsic, ...)."""
+    return feat if agent == "curiosity" else agent
+
+
+def setting_of(params: dict) -> str:
+    """Hash of everything but the seed and launch-only keys: runs averaged together must share it."""
+    keep = {k: v for k, v in params.items() if k != "seed" and k.split(".")[0] not in VOLATILE_KEYS}
+    return hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()[:8]
+
+
+def resolve_target(client: MlflowClient, target: str) -> tuple[list[Run], str, Run | None]:
+    """A parent run id, a sweep name (the `sweep` tag) or an experiment name -> (runs, name, parent run)."""
+    experiments = client.search_experiments()
+    ids = [e.experiment_id for e in experiments]
+    if RUN_ID.match(target):
+        parent = client.get_run(target)
+        runs = client.search_runs(ids, f"tags.mlflow.parentRunId = '{target}'", max_results=50000)
+        return runs, parent.data.tags.get("sweep", target), parent
+    if ids:
+        parents = client.search_runs(ids, f"tags.sweep = '{target}' and tags.is_sweep = 'true'")
+        if parents:
+            runs = client.search_runs(ids, f"tags.sweep = '{target}'", max_results=50000)
+            return [r for r in runs if r.data.tags.get("is_sweep") != "true"], target, parents[0]
+    experiment = client.get_experiment_by_name(target)
+    if experiment is not None:
+        runs = client.search_runs([experiment.experiment_id], max_results=50000)
+        return [r for r in runs if r.data.tags.get("is_sweep") != "true"], target, None
+    sweeps = sorted({r.data.tags["sweep"] for r in client.search_runs(ids, "tags.is_sweep = 'true'")}) if ids else []
+    raise SystemExit(
+        f"no sweep, parent run or experiment named {target!r} in {client.tracking_uri}. "
+        f"Sweeps: {', '.join(sweeps) or 'none'}. Experiments: {', '.join(e.name for e in experiments) or 'none'}"
+    )
+
+
+def run_row(run: Run) -> dict:
+    tags, params = run.data.tags, run.data.params
+    agent, feat = tags.get("agent", "curiosity"), tags.get("feat", "")
+    row = {
+        "run_id": run.info.run_id,
+        "run_name": run.info.run_name,
+        "status": run.info.status,
+        "env": tags.get("env", ""),
+        "feat": feat,
+        "agent": agent,
+        "method": method_of(agent, feat),
+        "seed": int(tags.get("seed", params.get("seed", 0))),
+        "scale": tags.get("scale", ""),
+        "run_key": tags.get("run_key", ""),
+        "sweep": tags.get("sweep", ""),
+        "parent_run_id": tags.get("mlflow.parentRunId", ""),
+        "total_steps": int(float(params.get("scale.total_steps", "nan"))) if "scale.total_steps" in params else None,
+        "frame_skip": int(params.get("env.frame_skip", 1)),
+        "setting": setting_of(params),
+        "start_time": run.info.start_time,
+        "end_time": run.info.end_time,
+        "error": tags.get("error", ""),
+    }
+    row |= {f"config.{k}": v for k, v in params.items()}
+    row |= dict(run.data.metrics)
+    return row
+
+
+def _cache_key(run: Run) -> str:
+    stamp = f"{run.info.end_time or 0}-{run.data.tags.get(CHECKPOINT_TAG, '')}"
+    return f"{run.info.run_id}-{hashlib.sha256(stamp.encode()).hexdigest()[:10]}.parquet"
+
+
+def load_curve(client: MlflowClient, run: Run, cache: Path | None) -> pd.DataFrame:
+    """The run's curve as a long frame, from the cache, the CSV artifact, or the metric history."""
+    path = cache / _cache_key(run) if cache else None
+    if path is not None and path.exists():
+        return pd.read_parquet(path)
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            wide = pd.read_csv(client.download_artifacts(run.info.run_id, CURVE_ARTIFACT, tmp))
+    except Exception:  # older runs, or a run killed before its first checkpoint: use the metric history
+        wide = _curve_from_history(client, run)
+    long = wide.melt(id_vars=[c for c in CURVE_INDEX if c in wide], var_name="metric", value_name="value")
+    long.insert(0, "run_id", run.info.run_id)
+    long = long.dropna(subset=["value"])
+    if path is not None and run.info.status != "RUNNING":
+        path.parent.mkdir(parents=True, exist_ok=True)
+        long.to_parquet(path, index=False)
+    return long
+
+
+def _curve_from_history(client: MlflowClient, run: Run) -> pd.DataFrame:
+    points: dict[int, dict] = {}
+    for key in run.data.metrics:
+        for m in client.get_metric_history(run.info.run_id, key):
+            points.setdefault(m.step, {"step": m.step})[key] = m.value
+    wide = pd.DataFrame(sorted(points.values(), key=lambda p: p["step"]))
+    if wide.empty:
+        return pd.DataFrame(columns=list(CURVE_INDEX))
+    wide["frames"] = wide["step"] * int(run.data.params.get("env.frame_skip", 1))
+    return wide
+
+
+def expected_cells(parent: Run) -> list[dict[str, str]]:
+    """The grid a sweep's parent run describes: every combination of its swept values, as param values.
+
+    Sweeper params (env sets, sweep files) come first and the command line replaces them, as in
+    Hydra. Group options map to the param they set (feat=idf -> feat.kind=idf); the env group itself
+    (env=atari48) and launch-only keys are not part of a cell.
+    """
+    sources = list(json.loads(parent.data.tags.get("sweeper_params", "{}")).items())
+    sources += [o.split("=", 1) for o in parent.data.tags.get("overrides", "").split() if "=" in o]
+    axes: dict[str, list[str]] = {}
+    for key, value in sources:
+        key = key.lstrip("+~")
+        if key == "env" or key.startswith("hydra") or key.split(".")[0] in VOLATILE_KEYS:
+            continue
+        axes[GROUP_PARAMS.get(key, key)] = [v.strip() for v in str(value).split(",")]
+    return [dict(zip(axes, combo)) for combo in itertools.product(*axes.values())]
+
+
+def _same(param: str | None, value: str) -> bool:
+    if param == value:
+        return True
+    try:
+        return param is not None and float(param) == float(value)
+    except ValueError:
+        return param.lower() == value.lower()
+
+
+def _matches(row: dict, cell: dict[str, str]) -> bool:
+    # A random agent ignores feat (its run_key leaves it out), so any feat cell matches it.
+    random = row.get("config.agent.name") == "random"
+    return all(_same(row.get(f"config.{k}"), v) for k, v in cell.items() if not (random and k.startswith("feat.")))
+
+
+def check(runs: pd.DataFrame, parent: Run | None) -> list[str]:
+    """What a reader must know before trusting the tables: missing, failed or running cells; mixed settings."""
+    issues = []
+    if parent is not None:
+        rows = runs.to_dict("records")
+        missing = [c for c in expected_cells(parent) if not any(_matches(r, c) for r in rows)]
+        for cell in missing:
+            issues.append("missing cell (no run): " + " ".join(f"{k}={v}" for k, v in cell.items()))
+    for row in runs[runs.status != "FINISHED"].itertuples():
+        what = {"RUNNING": "still running", "FAILED": "failed", "KILLED": "killed"}.get(row.status, row.status)
+        reason = f": {row.error}" if row.error else ""
+        issues.append(f"{what}, left out: {row.run_name} ({row.run_id}){reason}")
+    finished = runs[runs.status == "FINISHED"]
+    if len(finished) and ("ext/return_mean" not in finished or finished["ext/return_mean"].isna().any()):
+        silent = finished if "ext/return_mean" not in finished else finished[finished["ext/return_mean"].isna()]
+        names = ", ".join(sorted(silent.run_name))
+        issues.append(f"no episode finished, so no extrinsic return, in {len(silent)} run(s): {names}")
+    for (env, method), group in finished.groupby(["env", "method"]):
+        if group.setting.nunique() > 1:
+            differ = _differing_config(group)
+            issues.append(
+                f"{env}/{method}: runs with different settings ({', '.join(differ)}) are kept apart, "
+                "labelled method#setting"
+            )
+    for env, group in finished.groupby("env"):
+        budgets = group.groupby("method").total_steps.first()
+        if budgets.nunique() > 1:
+            issues.append(f"{env}: budgets differ between methods ({', '.join(f'{m}: {b}' for m, b in budgets.items())})")
+    return issues
+
+
+def _differing_config(group: pd.DataFrame) -> list[str]:
+    cols = [c for c in group if c.startswith("config.") and c != "config.seed" and c.split(".")[1] not in VOLATILE_KEYS]
+    return [c[len("config.") :] for c in cols if group[c].nunique(dropna=False) > 1]
+
+
+def separate_settings(runs: pd.DataFrame) -> pd.DataFrame:
+    """Never average runs whose settings differ: the minority settings of an (env, method) get method#k."""
+    runs = runs.copy()
+    for _, group in runs.groupby(["env", "method"]):
+        for k, setting in enumerate(group.setting.value_counts().index[1:], start=2):
+            runs.loc[group.index[group.setting == setting], "method"] = f"{group.method.iloc[0]}#{k}"
+    return runs
+
+
+def load_study(target: str, uri: str | None = None, cache: Path | None = None, filter_string: str | None = None) -> Study:
+    """All runs of a sweep (parent run id or sweep name) or an experiment, optionally filtered."""
+    uri = uri or tracking_uri(TrackingConfig())
+    client = MlflowClient(uri)
+    found, name, parent = resolve_target(client, target)
+    if filter_string:
+        experiments = sorted({r.info.experiment_id for r in found})
+        keep = {r.info.run_id for r in client.search_runs(experiments, filter_string, max_results=50000)} if found else set()
+        found = [r for r in found if r.info.run_id in keep]
+    runs = pd.DataFrame([run_row(r) for r in found], columns=None if found else list(RUN_COLUMNS))
+    issues = ([] if found else [f"no runs in {name}"]) + check(runs, parent)
+    runs = separate_settings(runs)
+    curves = [load_curve(client, r, cache) for r in found if r.info.status == "FINISHED"]
+    empty = pd.DataFrame(columns=["run_id", *CURVE_INDEX, "metric", "value"])
+    curves_df = pd.concat(curves, ignore_index=True) if curves else empty
+    return Study(name, runs, curves_df, issues, parent.info.run_id if parent else None, uri)
+
+
+RUN_COLUMNS = ("run_id", "run_name", "status", "env", "feat", "agent", "method", "seed", "scale", "run_key", "sweep",
+               "parent_run_id", "total_steps", "frame_skip", "setting", "start_time", "end_time", "error")  # fmt: skip

@@ -1,0 +1,97 @@
+"""Every table and figure of a study into one folder, a Markdown report page, and the sweep's parent run."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import pandas as pd
+from mlflow import MlflowClient
+
+from analysis import tables
+from analysis.figures import FIGURES
+from analysis.load import Study
+
+log = logging.getLogger(__name__)
+
+SPARSE_LABELS = {"extrinsic": "Ext only", "ext_int": "Ext + Int"}
+
+
+def _table(out: Path, name: str, df: pd.DataFrame, md: str) -> tuple[str, str]:
+    df.to_csv(out / f"{name}.csv", index=False)
+    (out / f"{name}.md").write_text(md)
+    return name, md
+
+
+def build(study: Study, out: Path, reps: int = 2000) -> dict[str, list[Path]]:
+    """Write the tables (CSV + Markdown), the figures (PNG + PDF) and report.md into `out`."""
+    out.mkdir(parents=True, exist_ok=True)
+    methods = set(study.finished().method)
+    sections: list[tuple[str, str]] = []
+
+    finals = tables.final_returns(study)
+    sections.append(_table(out, "final_returns", finals, tables.by_game_md(finals)))
+    if tables.RANDOM in methods and methods - {tables.RANDOM}:
+        wins = tables.win_rates(study)
+        sections.append(_table(out, "win_rates", wins, tables.win_rates_md(wins)))
+        details = [tables.compare(study, m, tables.RANDOM) for m in sorted(methods - {tables.RANDOM})]
+        pd.concat([d for d in details if not d.empty] or details[:1]).to_csv(out / "win_rates_by_game.csv", index=False)
+        agg = tables.aggregate(study, reps=reps)
+        sections.append(_table(out, "iqm", agg, tables.aggregate_md(agg)))
+    if {"idf", "rf"} <= methods:
+        h2h = tables.head_to_head(study, "idf", "rf")
+        poi = tables.improvement(study, "idf", "rf")
+        h2h["p_improvement"] = poi
+        md = tables.head_to_head_md(h2h) + f"\nProbability of improvement P(idf > rf) over games: {poi:.2f}\n"
+        sections.append(_table(out, "idf_vs_rf", h2h, md))
+    if methods & {"extrinsic", "ext_int"}:
+        ext = tables.extrinsic_vs_intrinsic(study)
+        sections.append(_table(out, "extrinsic_vs_intrinsic", ext, tables.by_game_md(ext, SPARSE_LABELS)))
+
+    figures = []
+    for spec in FIGURES:
+        fig = spec.draw(study, **spec.kwargs)
+        if fig is None:
+            continue
+        for ext in ("png", "pdf"):
+            fig.savefig(out / f"{spec.name}.{ext}", dpi=120)
+        plt.close(fig)
+        figures.append((spec.name, spec.caption))
+
+    (out / "report.md").write_text(_page(study, sections, figures))
+    return {
+        "tables": sorted(out.glob("*.csv")),
+        "figures": sorted(out.glob("*.png")) + sorted(out.glob("*.pdf")),
+        "report": [out / "report.md"],
+    }
+
+
+TITLES = {
+    "final_returns": "Final extrinsic return per game (mean ± s.e. over seeds)",
+    "win_rates": "Win rate against the random agent",
+    "iqm": "Interquartile mean of normalised final returns (0 = random, 1 = best method), 95% CI",
+    "idf_vs_rf": "IDF against RF, head to head",
+    "extrinsic_vs_intrinsic": "Extrinsic only vs extrinsic + intrinsic (mean ± s.e. at the end of the budget)",
+}
+
+
+def _page(study: Study, sections, figures) -> str:
+    runs = study.runs
+    counts = ", ".join(f"{n} {s.lower()}" for s, n in runs.status.value_counts().items()) if len(runs) else "none"
+    lines = [f"# {study.name}", "", f"Source: `{study.uri}`" + (f", parent run `{study.parent_run_id}`" if study.parent_run_id else ""), "",
+             f"Runs: {len(runs)} ({counts}). Tables and figures use finished runs only.", ""]  # fmt: skip
+    lines += ["## Issues", ""] + ([f"- {i}" for i in study.issues] or ["- none"]) + [""]
+    for name, md in sections:
+        lines += [f"## {TITLES.get(name, name)}", "", md, f"([{name}.csv]({name}.csv))", ""]
+    for name, caption in figures:
+        lines += [f"## {caption}", "", f"![{name}]({name}.png)", "", f"([PDF]({name}.pdf))", ""]
+    return "\n".join(lines)
+
+
+def log_to_parent(study: Study, out: Path) -> bool:
+    """Attach the folder to the sweep's parent run (artifacts under analysis/), so the dashboard shows it."""
+    if not study.parent_run_id:
+        return False
+    MlflowClient(study.uri).log_artifacts(study.parent_run_id, str(out), "analysis")
+    return True

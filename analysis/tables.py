@@ -1,0 +1,194 @@
+"""The paper's tables, as tidy numeric frames (CSV) with a Markdown rendering.
+
+Final value of a run = the last point of its curve for the metric (by default `ext/return_mean`,
+the mean raw score of its last 100 episodes), i.e. at the end of its budget.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from analysis.load import Study
+from analysis.stats import aligned, frame_grid, iqm, mean_se, normalize, probability_of_improvement, stratified_bootstrap_ci
+
+RETURN = "ext/return_mean"
+RANDOM = "random"
+
+
+def final_values(study: Study, metric: str = RETURN) -> pd.DataFrame:
+    """One row per finished run: env, method, seed and the run's final value of `metric`."""
+    sel = study.curves[study.curves.metric == metric].sort_values("step")
+    last = sel.groupby("run_id").value.last().rename("final")
+    runs = study.finished()[["run_id", "env", "method", "seed"]]
+    return runs.merge(last, left_on="run_id", right_index=True, how="inner")
+
+
+def final_returns(study: Study, metric: str = RETURN) -> pd.DataFrame:
+    """Per game and method: mean, standard error and number of seeds of the final value."""
+    rows = []
+    for (env, method), group in final_values(study, metric).groupby(["env", "method"]):
+        mean, se, n = mean_se(group.final.values)
+        rows.append({"env": env, "method": method, "mean": float(mean), "se": float(se), "seeds": int(n)})
+    return pd.DataFrame(rows, columns=["env", "method", "mean", "se", "seeds"])
+
+
+def _mean_curve(study: Study, env: str, method: str, metric: str, grid: np.ndarray) -> np.ndarray:
+    runs = study.finished()
+    ids = runs[(runs.env == env) & (runs.method == method)].run_id.tolist()
+    return mean_se(aligned(study.curves, ids, metric, grid))[0]
+
+
+def compare(study: Study, a: str, b: str, metric: str = RETURN) -> pd.DataFrame:
+    """Per game where both methods ran: is `a` better than `b` (by the mean over seeds)?
+
+    `most`: the fraction of the common frame grid on which a's mean curve is above b's; a is better
+    'for the majority of training' when that exceeds one half. `end`: a's mean final value is above
+    b's. Ties are not wins.
+    """
+    runs = study.finished()
+    finals = final_returns(study, metric).set_index(["env", "method"])
+    rows = []
+    for env in sorted(set(runs[runs.method == a].env) & set(runs[runs.method == b].env)):
+        if (env, a) not in finals.index or (env, b) not in finals.index:
+            continue  # no episode finished in one of them: nothing to compare
+        ids = runs[(runs.env == env) & runs.method.isin([a, b])].run_id.tolist()
+        grid = frame_grid(study.curves[study.curves.metric == metric], ids)
+        ca, cb = _mean_curve(study, env, a, metric, grid), _mean_curve(study, env, b, metric, grid)
+        both = ~np.isnan(ca) & ~np.isnan(cb)
+        most = float(np.mean(ca[both] > cb[both])) if both.any() else float("nan")
+        fa, fb = finals.loc[(env, a), "mean"], finals.loc[(env, b), "mean"]
+        rows.append(
+            {"env": env, "a": a, "b": b, "frac_above": most, "better_most": bool(most > 0.5),
+             "final_a": fa, "final_b": fb, "better_end": bool(fa > fb)}
+        )  # fmt: skip
+    return pd.DataFrame(rows, columns=["env", "a", "b", "frac_above", "better_most", "better_end", "final_a", "final_b"])
+
+
+def win_rates(study: Study, metric: str = RETURN) -> pd.DataFrame:
+    """For each method: on how many games it beats the random agent, under both of the paper's definitions."""
+    methods = sorted(m for m in study.finished().method.unique() if m != RANDOM)
+    rows = []
+    for method in methods:
+        detail = compare(study, method, RANDOM, metric)
+        if detail.empty:
+            continue
+        n = len(detail)
+        rows.append(
+            {"method": method, "games": n,
+             "wins_most": int(detail.better_most.sum()), "win_rate_most": detail.better_most.mean(),
+             "wins_end": int(detail.better_end.sum()), "win_rate_end": detail.better_end.mean()}
+        )  # fmt: skip
+    return pd.DataFrame(rows, columns=["method", "games", "wins_most", "win_rate_most", "wins_end", "win_rate_end"])
+
+
+def head_to_head(study: Study, a: str = "idf", b: str = "rf", metric: str = RETURN) -> pd.DataFrame:
+    detail = compare(study, a, b, metric)
+    if detail.empty:
+        return pd.DataFrame(columns=["a", "b", "games", "wins_most", "win_rate_most", "wins_end", "win_rate_end"])
+    return pd.DataFrame(
+        [{"a": a, "b": b, "games": len(detail),
+          "wins_most": int(detail.better_most.sum()), "win_rate_most": detail.better_most.mean(),
+          "wins_end": int(detail.better_end.sum()), "win_rate_end": detail.better_end.mean()}]
+    )  # fmt: skip
+
+
+def extrinsic_vs_intrinsic(study: Study, metric: str = RETURN) -> pd.DataFrame:
+    """The sparse-reward table: mean and standard error over seeds at the end, for extrinsic and ext_int."""
+    finals = final_returns(study, metric)
+    return finals[finals.method.isin(["extrinsic", "ext_int"])].reset_index(drop=True)
+
+
+def normalized_finals(study: Study, metric: str = RETURN) -> tuple[dict[str, dict[str, np.ndarray]], list[str]]:
+    """method -> game -> the seeds' final scores, normalised per game (0 = random, 1 = best method's mean).
+
+    Games without a random baseline cannot be normalised and are left out (returned as the second value).
+    """
+    finals = final_values(study, metric)
+    means = finals.groupby(["env", "method"]).final.mean()
+    out: dict[str, dict[str, np.ndarray]] = {}
+    skipped = []
+    for env, group in finals.groupby("env"):
+        if (env, RANDOM) not in means:
+            skipped.append(env)
+            continue
+        random, best = means[(env, RANDOM)], means[env].max()
+        for method, runs in group.groupby("method"):
+            out.setdefault(method, {})[env] = normalize(runs.final.values, random, best)
+    return out, skipped
+
+
+def aggregate(study: Study, metric: str = RETURN, reps: int = 2000, seed: int = 0) -> pd.DataFrame:
+    """IQM of normalised final scores over games x seeds, with a stratified-bootstrap 95% interval."""
+    scores, _ = normalized_finals(study, metric)
+    rows = []
+    for method, per_game in sorted(scores.items()):
+        point, low, high = stratified_bootstrap_ci(per_game, iqm, reps=reps, seed=seed)
+        rows.append({"method": method, "games": len(per_game), "iqm": point, "ci_low": low, "ci_high": high})
+    return pd.DataFrame(rows, columns=["method", "games", "iqm", "ci_low", "ci_high"])
+
+
+def improvement(study: Study, a: str = "idf", b: str = "rf", metric: str = RETURN) -> float:
+    """P(a > b) over the games both ran, on final scores (normalisation does not change it)."""
+    finals = final_values(study, metric)
+    per = {m: {env: g.final.values for env, g in finals[finals.method == m].groupby("env")} for m in (a, b)}
+    return probability_of_improvement(per[a], per[b])
+
+
+# -- rendering ----------------------------------------------------------------------------------------
+
+
+def fmt(mean: float, se: float | None = None) -> str:
+    if mean is None or np.isnan(mean):
+        return "–"
+    text = f"{mean:.2f}"
+    return text if se is None or np.isnan(se) else f"{text} ± {se:.2f}"
+
+
+def markdown(df: pd.DataFrame) -> str:
+    """A GitHub-flavoured Markdown table (no extra dependency)."""
+    if df.empty:
+        return "_(no data)_\n"
+    cols = [str(c) for c in df.columns]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
+    lines += ["| " + " | ".join(str(v) for v in row) + " |" for row in df.itertuples(index=False)]
+    return "\n".join(lines) + "\n"
+
+
+def pct(wins: int, games: int) -> str:
+    return f"{wins}/{games} ({100.0 * wins / games:.0f}%)" if games else "–"
+
+
+def win_rates_md(df: pd.DataFrame) -> str:
+    view = pd.DataFrame(
+        {"method": df.method, "beats random for most of training": [pct(w, g) for w, g in zip(df.wins_most, df.games)],
+         "beats random at the end": [pct(w, g) for w, g in zip(df.wins_end, df.games)]}
+    )  # fmt: skip
+    return markdown(view)
+
+
+def head_to_head_md(df: pd.DataFrame) -> str:
+    view = pd.DataFrame(
+        {"comparison": [f"{a} vs {b}" for a, b in zip(df.a, df.b)],
+         "better for most of training": [pct(w, g) for w, g in zip(df.wins_most, df.games)],
+         "better at the end": [pct(w, g) for w, g in zip(df.wins_end, df.games)]}
+    )  # fmt: skip
+    return markdown(view)
+
+
+def by_game_md(df: pd.DataFrame, labels: dict[str, str] | None = None) -> str:
+    """Methods as rows, games as columns, 'mean ± se' cells (the paper's layout for the sparse table)."""
+    if df.empty:
+        return markdown(df)
+    cells = df.assign(cell=[fmt(m, s) for m, s in zip(df["mean"], df.se)])
+    wide = cells.pivot(index="method", columns="env", values="cell").fillna("–")
+    wide.index = [(labels or {}).get(m, m) for m in wide.index]
+    return markdown(wide.reset_index().rename(columns={"index": "method"}))
+
+
+def aggregate_md(df: pd.DataFrame) -> str:
+    view = pd.DataFrame(
+        {"method": df.method, "games": df.games,
+         "IQM (normalised)": [f"{p:.2f} [{lo:.2f}, {hi:.2f}]" for p, lo, hi in zip(df.iqm, df.ci_low, df.ci_high)]}
+    )  # fmt: skip
+    return markdown(view)
