@@ -19,4 +19,7 @@ PYTHON=${PYTHON:-python3}
 .venv/bin/python -m pip install --quiet --upgrade pip
 .venv/bin/python -c "import torch" 2>/dev/null || .venv/bin/python -m pip install --quiet torch==2.13.0
 .venv/bin/python -m pip install --quiet -e ".[dev]"
+# Super Mario Bros: the 9.x releases declare Python >= 3.13 but work on 3.11, and nes-py's pyglet pin
+# (human rendering only) would clash; nes-py compiles (~30 s, g++ and cmake). The ROM ships with it.
+.venv/bin/python -m pip install --quiet --ignore-requires-python --no-deps nes-py==9.0.1 gym-super-mario-bros==9.1.0
 echo "installed into $(pwd)/.venv"

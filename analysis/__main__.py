@@ -1,4 +1,4 @@
-"""python -m analysis <sweep name | parent run id | experiment> --out <dir>
+"""python -m analysis <sweep name | parent run id | experiment> [more ...] --out <dir>
 
 Regenerates every table and figure of a study, writes report.md beside them, and logs them to the
 sweep's parent run (artifacts under analysis/) so they show in the MLflow dashboard.
@@ -12,12 +12,12 @@ import os
 from pathlib import Path
 
 from analysis.load import load_study
-from analysis.report import build, log_to_parent
+from analysis.report import build, log_to_parents
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m analysis", description=__doc__.splitlines()[0])
-    parser.add_argument("target", help="a sweep name (its parent run's `sweep` tag), a parent run id, or an experiment")
+    parser.add_argument("targets", nargs="+", help="sweep names (their parent runs' `sweep` tag), parent run ids or experiments; several are pooled")
     parser.add_argument("--out", type=Path, required=True, help="folder for the tables, figures and report.md")
     parser.add_argument("--tracking-uri", default=None, help="default: $MLFLOW_TRACKING_URI, else sqlite:///<cwd>/mlflow.db")
     parser.add_argument("--filter", default=None, help="an MLflow filter string, e.g. \"tags.env = 'Pong'\"")
@@ -28,7 +28,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING)
     os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 
-    study = load_study(args.target, args.tracking_uri, args.cache, args.filter)
+    study = load_study(args.targets, args.tracking_uri, args.cache, args.filter)
     paths = build(study, args.out, reps=args.reps)
     print(f"{study.name}: {len(study.runs)} runs ({len(study.finished())} finished) from {study.uri}")
     for issue in study.issues:
@@ -37,9 +37,10 @@ def main(argv: list[str] | None = None) -> int:
         for path in paths[kind]:
             print(f"{kind[:-1] if kind != 'report' else 'report'}: {path}")
     if not args.no_log:
-        if log_to_parent(study, args.out):
-            print(f"logged to parent run {study.parent_run_id} (artifacts: analysis/)")
-        else:
+        logged = log_to_parents(study, args.out)
+        for parent in logged:
+            print(f"logged to parent run {parent} (artifacts: analysis/)")
+        if not logged:
             print("not a sweep: nothing logged to MLflow (no parent run)")
     return 0
 

@@ -33,43 +33,60 @@ def _methods(study: Study, methods: list[str] | None) -> list[str]:
     return chosen
 
 
+def _style(method: str, used: dict[str, int]) -> dict:
+    """The base method's colour; variants of it (rf from 1-1, rf (scale.num_envs=2048)) get other dashes."""
+    base = method.split(" ")[0]
+    k = used.get(base, 0)
+    used[base] = k + 1
+    return {"color": COLORS.get(base), "linestyle": ["-", "--", ":", "-."][k % 4]}
+
+
 def _grid(n: int) -> tuple[int, int]:
     cols = min(n, 3 if n <= 9 else 6)
     return math.ceil(n / cols), cols
 
 
-def panels(study: Study, metric: str = RETURN, methods: list[str] | None = None, points: int = 100):
-    """Mean of `metric` over seeds vs frames with +-1 standard-error bands; a panel per env (sorted)."""
+XLABELS = {"frames": "frames", "grad_updates": "gradient updates"}
+
+
+def panels(study: Study, metric: str = RETURN, methods: list[str] | None = None, points: int = 100, x: str = "frames"):
+    """Mean of `metric` over seeds vs `x` (frames, or grad_updates) with +-1 standard-error bands; a panel per env."""
     runs = study.finished()
     methods = _methods(study, methods)
     envs = sorted(runs[runs.method.isin(methods)].env.unique())
     curves = study.curves[study.curves.metric == metric]
+    if x != "frames":
+        curves = curves.drop(columns="frames").rename(columns={x: "frames"})  # the grid works on 'frames'
     envs = [e for e in envs if curves.run_id.isin(runs[runs.env == e].run_id).any()]
     if not envs:
         return None
     rows, cols = _grid(len(envs))
     fig, axes = plt.subplots(rows, cols, figsize=(3.4 * cols, 2.6 * rows), squeeze=False)
     for ax, env in zip(axes.flat, envs):
+        used: dict[str, int] = {}
         for method in methods:
             ids = runs[(runs.env == env) & (runs.method == method)].run_id.tolist()
             if not curves.run_id.isin(ids).any():
                 continue
             grid = frame_grid(curves, ids, points)
             mean, se, n = mean_se(aligned(curves, ids, metric, grid))
-            color = COLORS.get(method.split("#")[0])
-            ax.plot(grid, mean, label=f"{method} ({len(ids)})", color=color, lw=1.5)
+            style = _style(method, used)
+            ax.plot(grid, mean, label=f"{method} ({len(ids)})", lw=1.5, **style)
             if np.isfinite(se).any():
-                ax.fill_between(grid, mean - se, mean + se, color=color, alpha=0.25, lw=0)
+                ax.fill_between(grid, mean - se, mean + se, color=style["color"], alpha=0.25, lw=0)
         ax.set_title(env, fontsize=10)
-        ax.set_xlabel("frames", fontsize=8)
+        ax.set_xlabel(XLABELS.get(x, x), fontsize=8)
         ax.set_ylabel(LABELS.get(metric, metric), fontsize=8)
         ax.tick_params(labelsize=7)
     for ax in axes.flat[len(envs) :]:
         ax.set_visible(False)
-    handles, labels = axes.flat[0].get_legend_handles_labels()
-    fig.legend(handles, [label.split(" (")[0] for label in labels], loc="lower center", ncol=len(labels), frameon=False)
+    by_label = {}
+    for ax in axes.flat[: len(envs)]:
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            by_label.setdefault(label.rsplit(" (", 1)[0], handle)  # drop the seed count
+    fig.legend(by_label.values(), by_label.keys(), loc="lower center", ncol=min(4, len(by_label)), frameon=False, fontsize=8)
     fig.suptitle(f"{study.name}: {LABELS.get(metric, metric)} (mean ± s.e. over seeds)", fontsize=11)
-    fig.tight_layout(rect=(0, 0.06, 1, 0.96))
+    fig.tight_layout(rect=(0, 0.04 + 0.03 * math.ceil(len(by_label) / 4), 1, 0.96))
     return fig
 
 
@@ -89,6 +106,7 @@ def iqm_curves(study: Study, metric: str = RETURN, points: int = 40, reps: int =
     curves = study.curves[study.curves.metric == metric]
     grid = frame_grid(curves, runs[runs.env.isin(envs)].run_id.tolist(), points)
     fig, ax = plt.subplots(figsize=(5, 3.4))
+    used: dict[str, int] = {}
     for method in methods:
         per_game = {}
         for env in envs:
@@ -105,9 +123,9 @@ def iqm_curves(study: Study, metric: str = RETURN, points: int = 40, reps: int =
             scores = {g: s for g, s in scores.items() if len(s)}
             if scores:
                 point[j], low[j], high[j] = stratified_bootstrap_ci(scores, iqm, reps=reps, seed=seed)
-        color = COLORS.get(method.split("#")[0])
-        ax.plot(grid, point, label=method, color=color)
-        ax.fill_between(grid, low, high, color=color, alpha=0.25, lw=0)
+        style = _style(method, used)
+        ax.plot(grid, point, label=method, **style)
+        ax.fill_between(grid, low, high, color=style["color"], alpha=0.25, lw=0)
     ax.set_xlabel("frames")
     ax.set_ylabel("IQM normalised score")
     ax.set_title(f"{study.name}: IQM over {len(envs)} games (95% CI)", fontsize=10)
@@ -116,20 +134,37 @@ def iqm_curves(study: Study, metric: str = RETURN, points: int = 40, reps: int =
     return fig
 
 
+def varies(key: str):
+    """A figure condition: the study's finished runs differ in this config value (e.g. scale.num_envs)."""
+
+    def check(study: Study) -> bool:
+        runs = study.finished()
+        return f"config.{key}" in runs and runs[f"config.{key}"].nunique() > 1
+
+    return check
+
+
 @dataclass
 class FigureSpec:
     name: str
     caption: str
-    draw: object  # (study) -> matplotlib Figure | None (None: nothing to draw for this study)
+    draw: object  # (study, **kwargs) -> matplotlib Figure | None (None: nothing to draw for this study)
     kwargs: dict = field(default_factory=dict)
+    when: object = staticmethod(lambda study: True)  # (study) -> bool: does this study call for the figure
 
 
 FIGURES = [
-    FigureSpec("returns", "Mean extrinsic return vs frames, one panel per game (Figure 2; the 48-game figure)",
-               panels, {"metric": "ext/return_mean"}),
+    FigureSpec("returns", "Mean extrinsic return vs frames, one panel per environment (Figure 2; the 48-game "
+               "figure; Mario's generalisation figure)", panels, {"metric": "ext/return_mean"}),
     FigureSpec("best_returns", "Best extrinsic return so far (appendix)", panels, {"metric": "ext/return_best"}),
-    FigureSpec("episode_lengths", "Mean episode length (appendix)", panels, {"metric": "ext/length_mean"}),
+    FigureSpec("episode_lengths", "Mean episode length (appendix; two-player Pong's rally length)", panels,
+               {"metric": "ext/length_mean"}),
     FigureSpec("rooms", "Rooms visited in Montezuma's Revenge", panels, {"metric": "env/visited_rooms"}),
+    FigureSpec("levels", "Mario levels reached", panels, {"metric": "env/levels"}),
     FigureSpec("iqm", "IQM of random-normalised returns across games, 95% stratified-bootstrap bands",
                iqm_curves, {"metric": "ext/return_mean"}),
+    FigureSpec("returns_by_updates", "Extrinsic return vs gradient updates, one line per env count (Mario with "
+               "large batch)", panels, {"metric": "ext/return_mean", "x": "grad_updates"}, varies("scale.num_envs")),
+    FigureSpec("best_returns_by_updates", "Best extrinsic return vs gradient updates (appendix, large batch)",
+               panels, {"metric": "ext/return_best", "x": "grad_updates"}, varies("scale.num_envs")),
 ]  # fmt: skip

@@ -39,16 +39,21 @@ class Study:
     runs: pd.DataFrame  # one row per run: identity, status, config (config.*), final metrics
     curves: pd.DataFrame  # long: run_id, update, step, frames, time_s, metric, value
     issues: list[str] = field(default_factory=list)
-    parent_run_id: str | None = None
+    parent_run_ids: list[str] = field(default_factory=list)  # the sweeps' parent runs (none for an experiment)
     uri: str = ""
 
     def finished(self) -> pd.DataFrame:
         return self.runs[self.runs.status == "FINISHED"]
 
 
-def method_of(agent: str, feat: str) -> str:
-    """What a study compares: the feature space for curiosity agents, else the agent (random, extrinsic, ...)."""
-    return feat if agent == "curiosity" else agent
+def method_of(agent: str, feat: str, init_from: str | None = None) -> str:
+    """What a study compares: the feature space for curiosity agents, else the agent (random, extrinsic, ...);
+    a run started from another run's weights says from where (rf from 1-1)."""
+    method = feat if agent == "curiosity" else agent
+    if init_from and init_from != "None":
+        source = init_from.split(":", 1)[1] if ":" in init_from else Path(init_from).stem[:12]
+        method += f" from {source}"
+    return method
 
 
 def setting_of(params: dict) -> str:
@@ -91,7 +96,7 @@ def run_row(run: Run) -> dict:
         "env": tags.get("env", ""),
         "feat": feat,
         "agent": agent,
-        "method": method_of(agent, feat),
+        "method": method_of(agent, feat, params.get("init_from")),
         "seed": int(tags.get("seed", params.get("seed", 0))),
         "scale": tags.get("scale", ""),
         "run_key": tags.get("run_key", ""),
@@ -124,7 +129,13 @@ def load_curve(client: MlflowClient, run: Run, cache: Path | None) -> pd.DataFra
             wide = pd.read_csv(client.download_artifacts(run.info.run_id, CURVE_ARTIFACT, tmp))
     except Exception:  # older runs, or a run killed before its first checkpoint: use the metric history
         wide = _curve_from_history(client, run)
-    long = wide.melt(id_vars=[c for c in CURVE_INDEX if c in wide], var_name="metric", value_name="value")
+    # The large-batch figure's x axis: optimiser steps = updates x epochs x minibatches.
+    params = run.data.params
+    steps_per_update = int(params.get("agent.update_epochs", 1)) * int(params.get("agent.num_minibatches", 1))
+    if "update" in wide:
+        wide["grad_updates"] = wide["update"] * steps_per_update
+    index = [c for c in (*CURVE_INDEX, "grad_updates") if c in wide]
+    long = wide.melt(id_vars=index, var_name="metric", value_name="value")
     long.insert(0, "run_id", run.info.run_id)
     long = long.dropna(subset=["value"])
     if path is not None and run.info.status != "RUNNING":
@@ -142,6 +153,8 @@ def _curve_from_history(client: MlflowClient, run: Run) -> pd.DataFrame:
     if wide.empty:
         return pd.DataFrame(columns=list(CURVE_INDEX))
     wide["frames"] = wide["step"] * int(run.data.params.get("env.frame_skip", 1))
+    batch = int(run.data.params.get("scale.num_envs", 1)) * int(run.data.params.get("scale.num_steps", 1))
+    wide["update"] = wide["step"] // max(1, batch)
     return wide
 
 
@@ -178,12 +191,13 @@ def _matches(row: dict, cell: dict[str, str]) -> bool:
     return all(_same(row.get(f"config.{k}"), v) for k, v in cell.items() if not (random and k.startswith("feat.")))
 
 
-def check(runs: pd.DataFrame, parent: Run | None) -> list[str]:
+def check(runs: pd.DataFrame, parents: list[Run]) -> list[str]:
     """What a reader must know before trusting the tables: missing, failed or running cells; mixed settings."""
     issues = []
-    if parent is not None:
-        rows = runs.to_dict("records")
-        missing = [c for c in expected_cells(parent) if not any(_matches(r, c) for r in rows)]
+    rows = runs.to_dict("records")
+    for parent in parents:
+        sweep = rows if len(parents) == 1 else [r for r in rows if r["parent_run_id"] == parent.info.run_id]
+        missing = [c for c in expected_cells(parent) if not any(_matches(r, c) for r in sweep)]
         for cell in missing:
             issues.append("missing cell (no run): " + " ".join(f"{k}={v}" for k, v in cell.items()))
     for row in runs[runs.status != "FINISHED"].itertuples():
@@ -198,10 +212,7 @@ def check(runs: pd.DataFrame, parent: Run | None) -> list[str]:
     for (env, method), group in finished.groupby(["env", "method"]):
         if group.setting.nunique() > 1:
             differ = _differing_config(group)
-            issues.append(
-                f"{env}/{method}: runs with different settings ({', '.join(differ)}) are kept apart, "
-                "labelled method#setting"
-            )
+            issues.append(f"{env}/{method}: runs with different settings ({', '.join(differ)}) are kept apart")
     for env, group in finished.groupby("env"):
         budgets = group.groupby("method").total_steps.first()
         if budgets.nunique() > 1:
@@ -215,30 +226,45 @@ def _differing_config(group: pd.DataFrame) -> list[str]:
 
 
 def separate_settings(runs: pd.DataFrame) -> pd.DataFrame:
-    """Never average runs whose settings differ: the minority settings of an (env, method) get method#k."""
+    """Never average runs whose settings differ: within an (env, method), label each run by the config
+    values that differ, e.g. 'rf (scale.num_envs=128)' and 'rf (scale.num_envs=2048)'."""
     runs = runs.copy()
     for _, group in runs.groupby(["env", "method"]):
-        for k, setting in enumerate(group.setting.value_counts().index[1:], start=2):
-            runs.loc[group.index[group.setting == setting], "method"] = f"{group.method.iloc[0]}#{k}"
+        if group.setting.nunique() > 1:
+            keys = _differing_config(group)
+            for i, row in group.iterrows():
+                values = ", ".join(f"{k}={row[f'config.{k}']}" for k in keys)
+                runs.loc[i, "method"] = f"{row.method} ({values})"
     return runs
 
 
-def load_study(target: str, uri: str | None = None, cache: Path | None = None, filter_string: str | None = None) -> Study:
-    """All runs of a sweep (parent run id or sweep name) or an experiment, optionally filtered."""
+def load_study(
+    target: str | list[str], uri: str | None = None, cache: Path | None = None, filter_string: str | None = None
+) -> Study:
+    """All runs of one or more sweeps (parent run id or sweep name) or experiments, optionally filtered.
+
+    With several targets (Figure 2 = the fig2 and fig2_mario sweeps) the runs are pooled; each
+    sweep's grid is checked for missing cells.
+    """
     uri = uri or tracking_uri(TrackingConfig())
     client = MlflowClient(uri)
-    found, name, parent = resolve_target(client, target)
+    targets = [target] if isinstance(target, str) else list(target)
+    resolved = [resolve_target(client, t) for t in targets]
+    found = [run for runs, _, _ in resolved for run in runs]
+    name = " + ".join(n for _, n, _ in resolved)
+    parents = [p for _, _, p in resolved if p is not None]
+    parent = parents[0] if len(parents) == 1 else None
     if filter_string:
         experiments = sorted({r.info.experiment_id for r in found})
         keep = {r.info.run_id for r in client.search_runs(experiments, filter_string, max_results=50000)} if found else set()
         found = [r for r in found if r.info.run_id in keep]
     runs = pd.DataFrame([run_row(r) for r in found], columns=None if found else list(RUN_COLUMNS))
-    issues = ([] if found else [f"no runs in {name}"]) + check(runs, parent)
+    issues = ([] if found else [f"no runs in {name}"]) + check(runs, parents)
     runs = separate_settings(runs)
     curves = [load_curve(client, r, cache) for r in found if r.info.status == "FINISHED"]
     empty = pd.DataFrame(columns=["run_id", *CURVE_INDEX, "metric", "value"])
     curves_df = pd.concat(curves, ignore_index=True) if curves else empty
-    return Study(name, runs, curves_df, issues, parent.info.run_id if parent else None, uri)
+    return Study(name, runs, curves_df, issues, [p.info.run_id for p in parents], uri)
 
 
 RUN_COLUMNS = ("run_id", "run_name", "status", "env", "feat", "agent", "method", "seed", "scale", "run_key", "sweep",

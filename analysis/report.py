@@ -51,7 +51,7 @@ def build(study: Study, out: Path, reps: int = 2000) -> dict[str, list[Path]]:
 
     figures = []
     for spec in FIGURES:
-        fig = spec.draw(study, **spec.kwargs)
+        fig = spec.draw(study, **spec.kwargs) if spec.when(study) else None
         if fig is None:
             continue
         for ext in ("png", "pdf"):
@@ -79,7 +79,8 @@ TITLES = {
 def _page(study: Study, sections, figures) -> str:
     runs = study.runs
     counts = ", ".join(f"{n} {s.lower()}" for s, n in runs.status.value_counts().items()) if len(runs) else "none"
-    lines = [f"# {study.name}", "", f"Source: `{study.uri}`" + (f", parent run `{study.parent_run_id}`" if study.parent_run_id else ""), "",
+    parents = ", ".join(f"`{p}`" for p in study.parent_run_ids)
+    lines = [f"# {study.name}", "", f"Source: `{study.uri}`" + (f", parent runs {parents}" if parents else ""), "",
              f"Runs: {len(runs)} ({counts}). Tables and figures use finished runs only.", ""]  # fmt: skip
     lines += ["## Issues", ""] + ([f"- {i}" for i in study.issues] or ["- none"]) + [""]
     for name, md in sections:
@@ -89,9 +90,9 @@ def _page(study: Study, sections, figures) -> str:
     return "\n".join(lines)
 
 
-def log_to_parent(study: Study, out: Path) -> bool:
-    """Attach the folder to the sweep's parent run (artifacts under analysis/), so the dashboard shows it."""
-    if not study.parent_run_id:
-        return False
-    MlflowClient(study.uri).log_artifacts(study.parent_run_id, str(out), "analysis")
-    return True
+def log_to_parents(study: Study, out: Path) -> list[str]:
+    """Attach the folder to each sweep's parent run (artifacts under analysis/), so the dashboard shows it."""
+    client = MlflowClient(study.uri)
+    for parent in study.parent_run_ids:
+        client.log_artifacts(parent, str(out), "analysis")
+    return study.parent_run_ids

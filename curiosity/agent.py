@@ -7,6 +7,8 @@ disjoint parameters, so one Adam over all of them equals three optimisers on the
 
 from __future__ import annotations
 
+import contextlib
+
 import torch
 from torch import nn
 
@@ -31,8 +33,9 @@ def split_next(h: torch.Tensor, num_envs: int, num_steps: int) -> tuple[torch.Te
 
 
 class Agent(nn.Module):
-    def __init__(self, obs_shape, num_actions: int, feat: FeatConfig, ob_mean, ob_std: float):
+    def __init__(self, obs_shape, num_actions: int, feat: FeatConfig, ob_mean, ob_std: float, bf16: bool = False):
         super().__init__()
+        self.bf16 = bf16
         self.obs_norm = ObsNormalizer(obs_shape)
         self.obs_norm.set_stats(ob_mean, ob_std)
         self.policy = Policy(obs_shape, num_actions)
@@ -41,6 +44,11 @@ class Agent(nn.Module):
             self.dynamics = UNetDynamics(obs_shape, num_actions)
         else:
             self.dynamics = MLPDynamics(feat.dim, num_actions)
+
+    def autocast(self):
+        """bfloat16 autocast for the network passes when precision=bf16 (callers cast outputs to float)."""
+        device = next(self.parameters()).device.type
+        return torch.autocast(device_type=device, dtype=torch.bfloat16, enabled=self.bf16)
 
     def encode(self, x: torch.Tensor, num_envs: int, num_steps: int) -> tuple[Encoding, Encoding]:
         """Features of x_t and x_{t+1} for whole env segments.
@@ -61,9 +69,10 @@ class Agent(nn.Module):
         """
         return prediction_error(self.dynamics(phi.detach(), actions), phi_next.detach())
 
-    def segment_inputs(self, obs: torch.Tensor, last_obs: torch.Tensor) -> torch.Tensor:
-        """Normalised [x_{e,t} for e, t] + [x_{e,last} for e]: the layout encode() and split_next() expect."""
-        return self.obs_norm(torch.cat([obs.flatten(0, 1), last_obs]))
+    def segment_inputs(self, stacks: torch.Tensor) -> torch.Tensor:
+        """(m, T + 1, ...) observations -> normalised [x_{e,t} for e, t < T] + [x_{e,T} for e]:
+        the layout encode() and split_next() expect."""
+        return self.obs_norm(torch.cat([stacks[:, :-1].flatten(0, 1), stacks[:, -1]]))
 
 
 class RandomAgent(nn.Module):
@@ -73,6 +82,9 @@ class RandomAgent(nn.Module):
         super().__init__()
         self.num_actions = num_actions
         self.obs_norm = nn.Identity()
+
+    def autocast(self):
+        return contextlib.nullcontext()
 
     def policy(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return torch.zeros(x.shape[0], self.num_actions, device=x.device), torch.zeros(x.shape[0], device=x.device)

@@ -11,12 +11,17 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import re
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any, Optional
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
+
+
+# init_from: a run id, or env.<key>:<value> (the same config with that env value).
+INIT_FROM = re.compile(r"^(?:[0-9a-f]{32}|env\.(?P<key>[a-z_]+):(?P<value>.+))$")
 
 
 class ConfigError(ValueError):
@@ -33,6 +38,11 @@ class Feat(Enum):
 class PolicyKind(Enum):
     ppo = "ppo"  # PPO on the mixed reward
     random = "random"  # uniform random actions: the baseline of the win-rate tables; nothing is trained
+
+
+class Precision(Enum):
+    fp32 = "fp32"
+    bf16 = "bf16"  # bfloat16 autocast for the network passes; losses and rewards stay float32
 
 
 @dataclass
@@ -52,6 +62,25 @@ class AtariConfig(EnvConfig):
     frame_skip: int = 4
     max_episode_steps: int = 4500
     sticky_actions: float = 0.0  # repeat_action_probability; the reference uses none
+
+
+@dataclass
+class MarioConfig(EnvConfig):
+    """Super Mario Bros on nes-py, with the reference's semantics (reference §5.2)."""
+
+    kind: str = "mario"
+    level: str = "1-1"  # <world>-<stage>: where each episode starts; play continues to the next levels
+    frame_skip: int = 4
+    max_episode_steps: int = 0  # 0: none, as the reference (episodes end at game over)
+
+
+@dataclass
+class Pong2PConfig(EnvConfig):
+    """Two-player Pong: one agent plays both paddles through the joint action (reference §5.3)."""
+
+    kind: str = "pong2p"
+    frame_skip: int = 4
+    max_episode_steps: int = 0  # 0: none, as the reference (an episode is a whole game)
 
 
 @dataclass
@@ -118,8 +147,13 @@ class Config:
     video: VideoConfig = field(default_factory=VideoConfig)
     seed: int = 0
     device: str = "auto"  # auto | cpu | cuda | cuda:<n>
+    precision: Precision = Precision.fp32
     threads: int = 0  # torch threads; 0: every core this process may use
     env_workers: int = -1  # processes stepping the envs; -1: one per core (at most num_envs); 0: in-process
+    env_lumps: int = 1  # groups of envs stepped in turn, so inference overlaps emulation (reference nlumps)
+    # Start from another run's weights: a run id, a checkpoint file (.pt), or <env key>:<value>, the
+    # finished run with this run's config but that env value (env.level:1-1: pre-trained on level 1-1).
+    init_from: Optional[str] = None
     checkpoint_minutes: float = 5.0  # 0: after every update
     progress: bool = True  # progress bar on a terminal; one log line per update otherwise
     dry_run: bool = False  # print what each job would do (env, feat, seed, run_key, MLflow state) and exit
@@ -129,13 +163,17 @@ def register_configs() -> None:
     cs = ConfigStore.instance()
     cs.store(name="base_config", node=Config)
     cs.store(group="schema/env", name="atari", node=AtariConfig)
+    cs.store(group="schema/env", name="mario", node=MarioConfig)
+    cs.store(group="schema/env", name="pong2p", node=Pong2PConfig)
 
 
 register_configs()
 
 # Keys that change how a run executes or where it is recorded, never what it learns: they stay out
 # of the run key, so the same experiment resumes on another device or with another worker count.
-VOLATILE_KEYS = ("tracking", "video", "device", "threads", "env_workers", "checkpoint_minutes", "progress", "dry_run")
+VOLATILE_KEYS = (
+    "tracking", "video", "device", "threads", "env_workers", "env_lumps", "checkpoint_minutes", "progress", "dry_run"
+)  # fmt: skip
 
 
 def run_key(cfg: Config) -> str:
@@ -219,12 +257,26 @@ def validate(cfg: DictConfig) -> Config:
             f"scale.total_steps={scale.total_steps} is less than one update "
             f"(num_envs*num_steps = {scale.num_envs * scale.num_steps})"
         )
+    if not 1 <= typed.env_lumps <= scale.num_envs:
+        raise ConfigError(f"env_lumps={typed.env_lumps} must be between 1 and scale.num_envs={scale.num_envs}")
     if agent.update_epochs < 1:
         raise ConfigError(f"agent.update_epochs={agent.update_epochs} must be at least 1")
     if typed.feat.layernorm and typed.feat.kind in (Feat.vae, Feat.pixels):
         raise ConfigError(f"feat.layernorm=true works with feat=rf or feat=idf, not feat={typed.feat.kind.value}")
     if typed.device != "auto" and typed.device != "cpu" and not typed.device.startswith("cuda"):
         raise ConfigError(f"device={typed.device!r}; valid: auto, cpu, cuda, cuda:<index>")
+    if typed.init_from is not None:
+        if typed.agent.policy != PolicyKind.ppo:
+            raise ConfigError(f"init_from={typed.init_from!r} needs a learning agent, not agent={typed.agent.name}")
+        match = INIT_FROM.match(typed.init_from)
+        if not match and not typed.init_from.endswith(".pt"):
+            raise ConfigError(
+                f"init_from={typed.init_from!r}; valid: a run id (32 hex digits), a checkpoint file (*.pt), "
+                "or <env key>:<value> (e.g. env.level:1-1, the finished run of this config on level 1-1)"
+            )
+        key = match.group("key") if match else None
+        if key and key not in [f.name for f in dataclasses.fields(typed.env)]:
+            raise ConfigError(f"init_from={typed.init_from!r}: env.{key} is not a key of env={typed.env.kind}")
     if typed.checkpoint_minutes < 0:
         raise ConfigError(f"checkpoint_minutes={typed.checkpoint_minutes} must be >= 0")
 

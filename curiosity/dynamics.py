@@ -14,8 +14,8 @@ from curiosity.networks import fc, glorot_, leaky_relu
 
 
 def prediction_error(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """Per-sample mean squared error over every feature dim (mean, not sum: reference §9.5)."""
-    return (pred - target).pow(2).flatten(1).mean(1)
+    """Per-sample mean squared error over every feature dim (mean, not sum: reference §9.5), in float32."""
+    return (pred.float() - target.float()).pow(2).flatten(1).mean(1)
 
 
 def _cond(x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:

@@ -76,7 +76,7 @@ class InverseDynamicsFeatures(FeatureSpace):
 
     def aux_loss(self, enc, enc_next, actions, x):
         logits = self.head(torch.cat([enc.features, enc_next.features], dim=-1))
-        return F.cross_entropy(logits, actions, reduction="none")
+        return F.cross_entropy(logits.float(), actions, reduction="none")
 
 
 class VAEFeatures(FeatureSpace):
@@ -102,9 +102,9 @@ class VAEFeatures(FeatureSpace):
         return Encoding(h[:, : self.dim], F.softplus(h[:, self.dim :]))
 
     def aux_loss(self, enc, enc_next, actions, x):
-        mean, scale = enc.features, enc.scale
+        mean, scale = enc.features.float(), enc.scale.float()
         z = mean + scale * torch.randn_like(mean)
-        out = self.decoder(z)
+        out = self.decoder(z).float()
         c = x.shape[1]
         if self.spherical:
             loc, pix_scale = out, F.softplus(torch.clamp(self.log_scale, min=-4.0)).expand_as(out)

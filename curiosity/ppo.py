@@ -92,28 +92,31 @@ def ppo_update(
     sums: dict[str, float] = defaultdict(float)
     count = 0
     for _ in range(cfg.update_epochs):
-        order = torch.as_tensor(rng.permutation(e), device=rollout.obs.device)
+        order = torch.as_tensor(rng.permutation(e), device=rollout.actions.device)
         for start in range(0, e, envs_per_batch):
             idx = order[start : start + envs_per_batch]
             m = len(idx)
-            x = agent.segment_inputs(rollout.obs[idx], rollout.last_obs[idx])
+            x = agent.segment_inputs(rollout.stacks(idx))
             actions = rollout.actions[idx].flatten()
-            logits, values = agent.policy(x[: m * t])
+            with agent.autocast():
+                logits, values = agent.policy(x[: m * t])
+                if features is not None:
+                    enc = Encoding(features[0][idx].flatten(0, 1))
+                    enc_next = Encoding(features[1][idx].flatten(0, 1))
+                else:
+                    enc, enc_next = agent.encode(x, m, t)
+                aux = agent.features.aux_loss(enc, enc_next, actions, x[: m * t]).mean()
+                dynamics = agent.dynamics_error(enc.features, enc_next.features, actions).mean()
             losses = ppo_losses(
-                logits,
-                values,
+                logits.float(),
+                values.float(),
                 actions,
                 rollout.logp[idx].flatten(),
                 advantages[idx].flatten(),
                 returns[idx].flatten(),
                 cfg.clip_coef,
             )
-            if features is not None:
-                enc, enc_next = Encoding(features[0][idx].flatten(0, 1)), Encoding(features[1][idx].flatten(0, 1))
-            else:
-                enc, enc_next = agent.encode(x, m, t)
-            losses["aux"] = agent.features.aux_loss(enc, enc_next, actions, x[: m * t]).mean()
-            losses["dynamics"] = agent.dynamics_error(enc.features, enc_next.features, actions).mean()
+            losses["aux"], losses["dynamics"] = aux.float(), dynamics
             total = (
                 losses["policy"]
                 - cfg.ent_coef * losses["entropy"]

@@ -33,10 +33,11 @@ def intrinsic_reward(agent: Agent, rollout: Rollout) -> IntrinsicReward:
     total = total_sq = None
     for lo in range(0, e, chunk):
         hi = min(e, lo + chunk)
-        x = agent.segment_inputs(rollout.obs[lo:hi], rollout.last_obs[lo:hi])
-        enc, enc_next = agent.encode(x, hi - lo, t)
+        x = agent.segment_inputs(rollout.stacks(slice(lo, hi)))
         actions = rollout.actions[lo:hi].flatten()
-        rewards.append(agent.dynamics_error(enc.features, enc_next.features, actions).view(hi - lo, t))
+        with agent.autocast():
+            enc, enc_next = agent.encode(x, hi - lo, t)
+            rewards.append(agent.dynamics_error(enc.features, enc_next.features, actions).view(hi - lo, t))
         phi = enc.features.flatten(1).double()
         total = phi.sum(0) if total is None else total + phi.sum(0)
         total_sq = (phi * phi).sum(0) if total_sq is None else total_sq + (phi * phi).sum(0)

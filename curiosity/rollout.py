@@ -1,8 +1,13 @@
 """Rollout collection: num_envs x num_steps transitions with the current policy (reference §2.2).
 
 Buffers are env-major, (num_envs, num_steps, ...), because minibatches are whole env segments.
-Observations stay uint8. The final observation of a segment is kept as `last_obs` and becomes the
-first observation of the next rollout (no transition is collected twice).
+The final observation of a segment is kept (x_T) and becomes the first observation of the next
+rollout, so no transition is collected twice.
+
+Observations are stacks of K frames in which consecutive stacks share K-1 frames, so only each
+observation's newest frame is stored (uint8), once: x_t's K frames are rebuilt on demand from
+`frames` and the episode starts (a reset stack repeats its first frame). At 2048 envs x 128 steps
+that is 1.9 GB instead of 7.4 GB.
 """
 
 from __future__ import annotations
@@ -10,18 +15,16 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
-import numpy as np
 import torch
 
-from curiosity.agent import Agent
 from curiosity.envs import VecEnv
 from curiosity.networks import sample_actions
 
 
 @dataclass
 class Rollout:
-    obs: torch.Tensor  # (E, T, C, H, W) uint8: x_t
-    last_obs: torch.Tensor  # (E, C, H, W) uint8: x_T, the observation after the last step
+    frames: torch.Tensor  # (E, T + K, H, W) uint8: x_0's K frames, then the newest frame of x_1 .. x_T
+    starts: torch.Tensor  # (E, T + 1) int64: index in frames of x_t's episode's first frame, -1 if before x_0
     actions: torch.Tensor  # (E, T) int64: a_t
     logp: torch.Tensor  # (E, T) log pi(a_t | x_t) at collection time
     values: torch.Tensor  # (E, T) V(x_t)
@@ -33,24 +36,61 @@ class Rollout:
 
     @property
     def num_envs(self) -> int:
-        return self.obs.shape[0]
+        return self.actions.shape[0]
 
     @property
     def num_steps(self) -> int:
-        return self.obs.shape[1]
+        return self.actions.shape[1]
+
+    @property
+    def stack(self) -> int:
+        return self.frames.shape[1] - self.num_steps
+
+    def stacks(self, envs: torch.Tensor | slice = slice(None)) -> torch.Tensor:
+        """x_0 .. x_T of the chosen envs, as uint8 (m, T + 1, K, H, W) frame stacks.
+
+        Slot k of x_t is frames[t + k] (the newest, k = K-1, is frames[t + K - 1]), except that no
+        slot reaches back past the first frame of x_t's episode: a fresh episode repeats it.
+        """
+        frames, starts = self.frames[envs], self.starts[envs]
+        t = torch.arange(self.num_steps + 1, device=frames.device)
+        k = torch.arange(self.stack, device=frames.device)
+        index = torch.maximum(t[None, :, None] + k[None, None, :], starts[:, :, None])  # (m, T + 1, K)
+        rows = torch.arange(frames.shape[0], device=frames.device)[:, None, None]
+        return frames[rows, index]
+
+    @staticmethod
+    def storage_bytes(num_envs: int, num_steps: int, obs_shape: tuple[int, ...]) -> int:
+        """Bytes of one rollout's buffers (frames, episode starts, actions, log-probs, values, rewards, dones)."""
+        k, h, w = obs_shape
+        per_step = 8 + 8 + 4 + 4 + 4 + 1  # starts, actions, logp, values, rewards, dones
+        return num_envs * ((num_steps + k) * h * w + num_steps * per_step + 8 + 4)
 
 
 class RolloutCollector:
-    def __init__(self, envs: VecEnv, num_steps: int, device: torch.device):
-        self.envs = envs
+    """Steps the envs with the current policy. The envs may come in lumps (the reference's nlumps):
+    while one lump steps in its worker processes, the policy runs on the next lump's observations,
+    which hides inference (on a GPU: the transfer too) behind emulation. Lumps change when data is
+    collected, never what."""
+
+    def __init__(self, envs: VecEnv | list[VecEnv], num_steps: int, device: torch.device):
+        self.lumps = list(envs) if isinstance(envs, (list, tuple)) else [envs]
+        bounds = [0]
+        for lump in self.lumps:
+            bounds.append(bounds[-1] + lump.num_envs)
+        self.slices = [slice(lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:])]
+        self.num_envs = bounds[-1]
+        self.observation_shape = self.lumps[0].observation_shape
         self.num_steps = num_steps
         self.device = device
-        self.next_obs = torch.from_numpy(envs.reset().copy()).to(device)
+        self.next_obs = torch.cat([torch.from_numpy(lump.reset().copy()) for lump in self.lumps]).to(device)
 
     @torch.no_grad()
-    def collect(self, agent: Agent) -> Rollout:
-        e, t_max, dev = self.envs.num_envs, self.num_steps, self.device
-        obs = torch.empty((e, t_max, *self.envs.observation_shape), dtype=torch.uint8, device=dev)
+    def collect(self, agent) -> Rollout:
+        e, t_max, dev = self.num_envs, self.num_steps, self.device
+        k, h, w = self.observation_shape
+        frames = torch.empty((e, t_max + k, h, w), dtype=torch.uint8, device=dev)
+        starts = torch.full((e, t_max + 1), -1, dtype=torch.int64, device=dev)
         actions = torch.empty((e, t_max), dtype=torch.int64, device=dev)
         logp = torch.empty((e, t_max), device=dev)
         values = torch.empty((e, t_max), device=dev)
@@ -58,20 +98,42 @@ class RolloutCollector:
         dones = torch.empty((e, t_max), dtype=torch.bool, device=dev)
         episodes: list[dict] = []
         env_seconds = 0.0
-        for t in range(t_max):
-            obs[:, t] = self.next_obs
-            logits, value = agent.policy(agent.obs_norm(self.next_obs))
+        frames[:, :k] = self.next_obs
+
+        def act(i: int, t: int) -> None:
+            envs = self.slices[i]
+            with agent.autocast():
+                logits, value = agent.policy(agent.obs_norm(self.next_obs[envs]))
+            logits = logits.float()
             action = sample_actions(logits)
+            self.lumps[i].step_async(action.cpu().numpy())
+            actions[envs, t] = action
+            logp[envs, t] = torch.log_softmax(logits, dim=-1).gather(1, action[:, None]).squeeze(1)
+            values[envs, t] = value.float()
+
+        def receive(i: int, t: int) -> None:
+            nonlocal env_seconds
+            envs = self.slices[i]
             start = time.perf_counter()
-            self.envs.step_async(action.cpu().numpy())
-            actions[:, t] = action
-            logp[:, t] = torch.log_softmax(logits, dim=-1).gather(1, action[:, None]).squeeze(1)
-            values[:, t] = value
-            next_obs, reward, done, finished = self.envs.step_wait()
+            next_obs, reward, done, finished = self.lumps[i].step_wait()
             env_seconds += time.perf_counter() - start
-            self.next_obs = torch.from_numpy(next_obs).to(dev, copy=True)
-            rewards[:, t] = torch.from_numpy(reward).to(dev)
-            dones[:, t] = torch.from_numpy(done).to(dev)
-            episodes += finished
-        _, last_values = agent.policy(agent.obs_norm(self.next_obs))
-        return Rollout(obs, self.next_obs.clone(), actions, logp, values, last_values, rewards, dones, episodes, env_seconds)
+            self.next_obs[envs] = torch.from_numpy(next_obs).to(dev)
+            frames[envs, t + k] = self.next_obs[envs, -1]
+            done_t = torch.from_numpy(done).to(dev)
+            # x_{t+1} after a done is a reset stack: its episode begins at its own newest frame.
+            starts[envs, t + 1] = torch.where(done_t, t + k, starts[envs, t])
+            rewards[envs, t] = torch.from_numpy(reward).to(dev)
+            dones[envs, t] = done_t
+            episodes.extend({**ep, "env": ep["env"] + envs.start} for ep in finished)
+
+        for t in range(t_max):
+            for i in range(len(self.lumps)):
+                if t > 0:
+                    receive(i, t - 1)
+                act(i, t)
+        for i in range(len(self.lumps)):
+            receive(i, t_max - 1)
+        with agent.autocast():
+            _, last_values = agent.policy(agent.obs_norm(self.next_obs))
+        last_values = last_values.float()
+        return Rollout(frames, starts, actions, logp, values, last_values, rewards, dones, episodes, env_seconds)

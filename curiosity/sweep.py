@@ -12,6 +12,7 @@ import hashlib
 import json
 import logging
 import os
+import sys
 import traceback
 from pathlib import Path
 from typing import Any
@@ -69,14 +70,17 @@ def describe(cfg: Config) -> str:
     from curiosity.envs import env_label
 
     feat = cfg.feat.kind.value if cfg.agent.policy == PolicyKind.ppo else "none"
-    return f"env={env_label(cfg.env)} feat={feat} agent={cfg.agent.name} seed={cfg.seed}"
+    text = f"env={env_label(cfg.env)} feat={feat} agent={cfg.agent.name} seed={cfg.seed} num_envs={cfg.scale.num_envs}"
+    return text + (f" init_from={cfg.init_from}" if cfg.init_from else "")
 
 
 def dry_run(cfg: Config) -> str:
     """One line: what this job is and what a real launch would do with it. Creates nothing."""
     key = run_key(cfg)
     state = lookup_state(tracking_uri(cfg.tracking), cfg.tracking.experiment, key)
-    print(f"dry-run {describe(cfg)} scale={cfg.scale.name} run_key={key} state={state}", flush=True)
+    # One write per line: parallel jobs share stdout, and print() writes the text and its newline apart.
+    sys.stdout.write(f"dry-run {describe(cfg)} scale={cfg.scale.name} run_key={key} state={state}\n")
+    sys.stdout.flush()
     return state
 
 

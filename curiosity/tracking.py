@@ -243,11 +243,13 @@ class Tracker:
                 log.warning("could not delete old checkpoint %s: %s", previous, err)
 
     def checkpoint_path(self, dst: str | Path) -> Path | None:
-        """Download the run's latest checkpoint into `dst`; None if it has none yet."""
-        tag = self.client.get_run(self.run_id).data.tags.get(CHECKPOINT_TAG)
+        """Download this run's latest checkpoint into `dst`; None if it has none yet."""
+        return self.checkpoint_of(self.client, self.uri, self.run_id, dst)
+
+    @staticmethod
+    def checkpoint_of(client: MlflowClient, uri: str, run_id: str, dst: str | Path) -> Path | None:
+        """Download any run's latest checkpoint into `dst`; None if it has none."""
+        tag = client.get_run(run_id).data.tags.get(CHECKPOINT_TAG)
         if not tag:
             return None
-        local = mlflow.artifacts.download_artifacts(
-            run_id=self.run_id, artifact_path=tag, dst_path=str(dst), tracking_uri=self.uri
-        )
-        return Path(local)
+        return Path(mlflow.artifacts.download_artifacts(run_id=run_id, artifact_path=tag, dst_path=str(dst), tracking_uri=uri))

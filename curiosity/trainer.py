@@ -6,6 +6,7 @@ normalisation) and ppo.py (advantages and the update).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import random
@@ -20,14 +21,24 @@ from omegaconf import OmegaConf
 from tqdm import tqdm
 
 from curiosity.agent import Agent, RandomAgent
-from curiosity.config import AgentConfig, Config, PolicyKind, flatten, run_key, to_plain
+from curiosity.config import (
+    INIT_FROM,
+    AgentConfig,
+    Config,
+    ConfigError,
+    PolicyKind,
+    Precision,
+    flatten,
+    run_key,
+    to_plain,
+)
 from curiosity.envs import env_fn, env_label, make_vec_env, random_agent_obs_stats
 from curiosity.episodes import EpisodeStats
 from curiosity.ppo import explained_variance, gae, normalize_advantages, ppo_update
 from curiosity.reward import RewardNormalizer, intrinsic_reward, mix_rewards
 from curiosity.rollout import Rollout, RolloutCollector
 from curiosity.sweep import available_cores
-from curiosity.tracking import Tracker, git_sha
+from curiosity.tracking import Tracker, find_run, git_sha
 from curiosity.video import record_video
 
 log = logging.getLogger(__name__)
@@ -111,17 +122,20 @@ def _train(cfg: Config, tracker: Tracker) -> None:
         ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True) if ckpt_path else None
     start_update = ckpt["update"] if ckpt else 0
     workers = cfg.env_workers if cfg.env_workers >= 0 else min(scale.num_envs, available_cores())
-    envs = make_vec_env(cfg.env, env_seeds(cfg.seed, start_update, scale.num_envs), workers)
+    seeds = env_seeds(cfg.seed, start_update, scale.num_envs)
+    lumps = [make_vec_env(cfg.env, [int(s) for s in part], workers) for part in np.array_split(seeds, cfg.env_lumps)]
+    obs_shape, num_actions = lumps[0].observation_shape, lumps[0].num_actions
     try:
         optimizer = reward_norm = None
         if not learning:
-            agent = RandomAgent(envs.num_actions)
+            agent = RandomAgent(num_actions)
         else:
             if ckpt is None:
                 ob_mean, ob_std = random_agent_obs_stats(env_fn(cfg.env), scale.obs_norm_steps, cfg.seed)
             else:
-                ob_mean, ob_std = np.zeros(envs.observation_shape, np.float32), 1.0  # the state dict has them
-            agent = Agent(envs.observation_shape, envs.num_actions, cfg.feat, ob_mean, ob_std).to(device)
+                ob_mean, ob_std = np.zeros(obs_shape, np.float32), 1.0  # the state dict has them
+            bf16 = cfg.precision == Precision.bf16
+            agent = Agent(obs_shape, num_actions, cfg.feat, ob_mean, ob_std, bf16).to(device)
             trainable = [p for p in agent.parameters() if p.requires_grad]
             optimizer = torch.optim.Adam(trainable, lr=agent_cfg.lr)  # TF defaults: betas (0.9, 0.999), eps 1e-8
             reward_norm = RewardNormalizer(agent_cfg.gamma)
@@ -131,6 +145,14 @@ def _train(cfg: Config, tracker: Tracker) -> None:
         if ckpt is None:
             tracker.log_params(flatten(to_plain(cfg)))
             _log_config(tracker, cfg)
+            if cfg.init_from:
+                state, source = initial_weights(cfg, tracker)
+                try:
+                    agent.load_state_dict(state)
+                except RuntimeError as err:
+                    raise ConfigError(f"init_from={cfg.init_from!r}: its networks do not fit this run's ({err})") from None
+                tracker.set_tags({"init_from_run": source})
+                log.info("initialised from %s (%s)", cfg.init_from, source)
         else:
             if learning:
                 agent.load_state_dict(ckpt["agent"])
@@ -144,7 +166,7 @@ def _train(cfg: Config, tracker: Tracker) -> None:
             tracker.log_rows([row for row in curve if row["step"] > last])
             log.info("resumed from update %d (%d agent steps)", start_update, start_update * batch)
         del ckpt
-        collector = RolloutCollector(envs, scale.num_steps, device)
+        collector = RolloutCollector(lumps, scale.num_steps, device)
         frame_skip = getattr(cfg.env, "frame_skip", 1)
         flushed = curve[-1]["step"] if curve else -1
         last_save = time.monotonic()
@@ -214,7 +236,37 @@ def _train(cfg: Config, tracker: Tracker) -> None:
                 tracker.log_artifact(Path(tmp) / "agent.mp4", "video")
             log.info("gameplay video: %d steps, return %.1f (artifact video/agent.mp4)", info["steps"], info["return"])
     finally:
-        envs.close()
+        for envs in lumps:
+            envs.close()
+
+
+def initial_weights(cfg: Config, tracker: Tracker) -> tuple[dict, str]:
+    """The agent weights `init_from` names (see Config.init_from) and where they came from."""
+    value = cfg.init_from
+    if value.endswith(".pt"):
+        if not Path(value).exists():
+            raise ConfigError(f"init_from={value!r}: no such checkpoint file")
+        return torch.load(value, map_location="cpu", weights_only=True)["agent"], str(Path(value).resolve())
+    match = INIT_FROM.match(value)
+    if match.group("key"):
+        key = match.group("key")
+        field_type = type(getattr(cfg.env, key))
+        sibling = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, **{key: field_type(match.group("value"))}),
+                                      init_from=None)  # fmt: skip
+        state, run = find_run(tracker.client, tracker.experiment_id, run_key(sibling))
+        if state != "finished":
+            raise ConfigError(
+                f"init_from={value!r}: the run to start from (run_key {run_key(sibling)}, env.{key}="
+                f"{match.group('value')}) is {'not finished' if run else 'not in this experiment'}; train it first"
+            )
+        run_id = run.info.run_id
+    else:
+        run_id = value
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Tracker.checkpoint_of(tracker.client, tracker.uri, run_id, tmp)
+        if path is None:
+            raise ConfigError(f"init_from={value!r}: run {run_id} has no checkpoint")
+        return torch.load(path, map_location="cpu", weights_only=True)["agent"], run_id
 
 
 def learn(

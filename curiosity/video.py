@@ -24,9 +24,9 @@ def record_video(agent: Agent, cfg: EnvConfig, path: Path, max_steps: int, seed:
     frames = [env.render()]
     total, steps = 0.0, 0
     for steps in range(1, max_steps + 1):
-        x = agent.obs_norm(torch.from_numpy(obs[None]).to(device))
-        logits, _ = agent.policy(x)
-        obs, reward, terminated, truncated, _ = env.step(int(sample_actions(logits)[0]))
+        with agent.autocast():
+            logits, _ = agent.policy(agent.obs_norm(torch.from_numpy(obs[None]).to(device)))
+        obs, reward, terminated, truncated, _ = env.step(int(sample_actions(logits.float())[0]))
         total += float(reward)
         frames.append(env.render())
         if terminated or truncated:

@@ -15,7 +15,7 @@ from omegaconf import OmegaConf
 from analysis import figures, stats, tables
 from analysis.__main__ import main as analysis_main
 from analysis.load import load_study
-from analysis.report import build, log_to_parent
+from analysis.report import build, log_to_parents
 from curiosity.config import TrackingConfig, flatten, run_key, to_plain, validate
 from curiosity.sweep import SweepCallback
 from curiosity.tracking import Tracker
@@ -254,9 +254,11 @@ def test_issues_missing_failed_running_and_mixed_settings(compose_cfg, store, tm
     assert "missing cell (no run): env.game=Pong feat.kind=rf seed=2" in text
     assert "still running, left out: Pong-rf-s1" in text
     assert "Pong/rf: runs with different settings (scale.total_steps)" in text
-    assert sorted(study.finished().method) == ["rf", "rf#2"]  # kept apart, never averaged
+    # Kept apart, never averaged, each labelled by what differs.
+    assert sorted(study.finished().method) == ["rf (scale.total_steps=256)", "rf (scale.total_steps=512)"]
     finals = tables.final_returns(study).set_index("method")
-    assert finals.loc["rf", "seeds"] == 1 and finals.loc["rf#2", "mean"] == pytest.approx(9.0)
+    assert finals.loc["rf (scale.total_steps=256)", "seeds"] == 1
+    assert finals.loc["rf (scale.total_steps=512)", "mean"] == pytest.approx(9.0)
 
 
 def test_empty_study_still_reports(store, tmp_path):
@@ -308,7 +310,7 @@ def test_report_and_logging_to_the_parent_run(study_store, tmp_path):
     assert {"returns.png", "returns.pdf", "best_returns.png", "episode_lengths.png", "iqm.png"} <= {p.name for p in paths["figures"]}
     page = (tmp_path / "report" / "report.md").read_text()
     assert "| rf | 1/2 (50%) | 1/2 (50%) |" in page and "![returns](returns.png)" in page
-    assert log_to_parent(study, tmp_path / "report")
+    assert log_to_parents(study, tmp_path / "report") == [parent.info.run_id]
     logged = {a.path for a in MlflowClient(uri).list_artifacts(parent.info.run_id, "analysis")}
     assert {"analysis/report.md", "analysis/win_rates.csv", "analysis/returns.png"} <= logged
 

@@ -27,8 +27,8 @@ def make_agent(kind: str, **feat) -> Agent:
 def fake_rollout(e=4, t=5, seed=0) -> Rollout:
     g = torch.Generator().manual_seed(seed)
     return Rollout(
-        obs=torch.randint(0, 256, (e, t, *OBS), dtype=torch.uint8, generator=g),
-        last_obs=torch.randint(0, 256, (e, *OBS), dtype=torch.uint8, generator=g),
+        frames=torch.randint(0, 256, (e, t + OBS[0], *OBS[1:]), dtype=torch.uint8, generator=g),
+        starts=torch.full((e, t + 1), -1),
         actions=torch.randint(0, NA, (e, t), generator=g),
         logp=torch.full((e, t), -math.log(NA)),
         values=torch.zeros(e, t),

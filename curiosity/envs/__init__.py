@@ -23,6 +23,8 @@ from curiosity.envs.vector import VecEnv
 
 FAMILIES = {
     "atari": "curiosity.envs.atari",
+    "mario": "curiosity.envs.mario",
+    "pong2p": "curiosity.envs.pong2p",
 }
 
 

@@ -1,0 +1,306 @@
+"""Training throughput against the hardware ceiling, per feature space.
+
+    python benchmarks/throughput.py                        # the paper's settings on Breakout, fp32 and bf16
+    python benchmarks/throughput.py --feats rf --precision fp32 --num-envs 32
+    python benchmarks/throughput.py --storage --numerics   # also the 2048-env storage figure and the bf16 check
+    python benchmarks/throughput.py --quick                # seconds; what the test runs
+
+For each feat (each in a fresh process, so peak memory is its own), after one warm-up update:
+  end-to-end   agent steps per second of full updates (rollout, reward, optimisation), as trained;
+  ceiling      the same work's parts timed alone -- env stepping with random actions at the same env
+               count, policy inference at the rollout batch size, the intrinsic reward (with
+               normalisation and GAE), the optimisation epochs -- as agent steps per update divided
+               by the sum of the parts' times;
+  ratio        end-to-end / ceiling; and peak memory (resident set of the trainer and its env workers).
+The table is printed and appended to benchmarks/RESULTS.md with the machine it ran on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+RESULTS = Path(__file__).with_name("RESULTS.md")
+
+
+def peak_rss_mb(pids: list[int]) -> float:
+    """Sum of the peak resident set (VmHWM) of these processes, in MB."""
+    total = 0
+    for pid in pids:
+        try:
+            for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+                if line.startswith("VmHWM:"):
+                    total += int(line.split()[1])
+        except OSError:
+            pass
+    return total / 1024
+
+
+def measure(args) -> dict:
+    """One feat at one precision: end-to-end SPS, each part alone, the ceiling, peak memory."""
+    import numpy as np
+    import torch
+
+    from curiosity.agent import Agent
+    from curiosity.config import AgentConfig, AtariConfig, Feat, FeatConfig
+    from curiosity.envs import env_fn, make_vec_env, random_agent_obs_stats
+    from curiosity.networks import sample_actions
+    from curiosity.ppo import gae, normalize_advantages, ppo_update
+    from curiosity.reward import RewardNormalizer, intrinsic_reward, mix_rewards
+    from curiosity.rollout import RolloutCollector
+    from curiosity.trainer import learn, resolve_device
+
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    device = resolve_device(args.device)
+    env_cfg = AtariConfig(game=args.game)
+    cfg = AgentConfig(update_epochs=args.epochs, num_minibatches=args.minibatches)
+    batch = args.num_envs * args.num_steps
+    lumps = [make_vec_env(env_cfg, [int(s) for s in part], args.workers)
+             for part in np.array_split(np.arange(args.num_envs), args.lumps)]  # fmt: skip
+    venv = lumps[0]
+    try:
+        mean, std = random_agent_obs_stats(env_fn(env_cfg), 500, 0)
+        agent = Agent(venv.observation_shape, venv.num_actions, FeatConfig(kind=Feat(args.feat)), mean, std,
+                      bf16=args.precision == "bf16").to(device)  # fmt: skip
+        optimizer = torch.optim.Adam([p for p in agent.parameters() if p.requires_grad], lr=cfg.lr)
+        norm = RewardNormalizer(cfg.gamma)
+        rng = np.random.default_rng(0)
+        collector = RolloutCollector(lumps, args.num_steps, device)
+
+        def sync():
+            if device.type == "cuda":
+                torch.cuda.synchronize()
+
+        learn(agent, optimizer, norm, collector.collect(agent), cfg, rng)  # warm-up
+        sync()
+        start = time.perf_counter()
+        for _ in range(args.updates):
+            rollout = collector.collect(agent)
+            learn(agent, optimizer, norm, rollout, cfg, rng)
+        sync()
+        e2e = batch * args.updates / (time.perf_counter() - start)
+
+        parts = {}
+        actions = np.random.default_rng(1)
+        start = time.perf_counter()
+        for _ in range(args.num_steps):
+            for lump in lumps:
+                lump.step_async(actions.integers(0, venv.num_actions, lump.num_envs))
+            for lump in lumps:
+                lump.step_wait()
+        parts["env"] = time.perf_counter() - start
+
+        obs = torch.from_numpy(np.concatenate([lump.obs for lump in lumps])).to(device)
+        with torch.no_grad():
+            sync()
+            start = time.perf_counter()
+            for _ in range(args.num_steps):
+                with agent.autocast():
+                    logits, _ = agent.policy(agent.obs_norm(obs))
+                sample_actions(logits.float()).cpu()
+            sync()
+        parts["policy"] = time.perf_counter() - start
+
+        start = time.perf_counter()
+        intrinsic = intrinsic_reward(agent, rollout)
+        rewards = norm(mix_rewards(rollout.ext_rewards, intrinsic.rewards, cfg.ext_coeff, cfg.int_coeff))
+        adv, ret = gae(rewards, rollout.values, rollout.last_values, rollout.dones, cfg.gamma, cfg.gae_lambda, False)
+        adv = normalize_advantages(adv)
+        sync()
+        parts["reward"] = time.perf_counter() - start
+
+        start = time.perf_counter()
+        ppo_update(agent, optimizer, rollout, adv, ret, intrinsic.features, cfg, rng)
+        sync()
+        parts["optimisation"] = time.perf_counter() - start
+
+        ceiling = batch / sum(parts.values())
+        pids = [os.getpid(), *(p.pid for lump in lumps for p in lump._procs)]
+        memory = peak_rss_mb(pids)
+        gpu_mb = torch.cuda.max_memory_allocated() / 2**20 if device.type == "cuda" else 0.0
+    finally:
+        for lump in lumps:
+            lump.close()
+    return {
+        "feat": args.feat, "precision": args.precision, "e2e_sps": e2e, "ceiling_sps": ceiling,
+        "ratio": e2e / ceiling, "parts_s": parts, "peak_rss_mb": memory, "peak_gpu_mb": gpu_mb,
+        "env_only_sps": batch / parts["env"],
+    }  # fmt: skip
+
+
+def storage(num_envs: int = 2048, num_steps: int = 128) -> dict:
+    """Allocate (and touch) one rollout's buffers at the Mario scaling experiment's 2048 envs."""
+    import torch
+
+    from curiosity.rollout import Rollout
+
+    k, h, w = 4, 84, 84
+    frames = torch.ones((num_envs, num_steps + k, h, w), dtype=torch.uint8)  # touched: the pages are real
+    stored = Rollout.storage_bytes(num_envs, num_steps, (k, h, w))
+    unique = num_envs * num_steps * h * w
+    del frames
+    return {"num_envs": num_envs, "num_steps": num_steps, "stored_gb": stored / 1e9, "unique_gb": unique / 1e9,
+            "ratio": stored / unique, "full_stacks_gb": num_envs * num_steps * k * h * w / 1e9}  # fmt: skip
+
+
+def numerics(args) -> dict:
+    """bf16 against fp32 on the same rollout and weights: intrinsic rewards and the first minibatch's losses."""
+    import numpy as np
+    import torch
+
+    from curiosity.agent import Agent, RandomAgent
+    from curiosity.config import AgentConfig, AtariConfig, Feat, FeatConfig
+    from curiosity.envs import env_fn, make_vec_env, random_agent_obs_stats
+    from curiosity.ppo import ppo_losses
+    from curiosity.reward import intrinsic_reward
+    from curiosity.rollout import RolloutCollector
+
+    torch.set_num_threads(args.threads)
+    env_cfg = AtariConfig(game=args.game)
+    out = {}
+    with make_vec_env(env_cfg, list(range(16)), 0) as venv:
+        rollout = RolloutCollector(venv, 64, torch.device("cpu")).collect(RandomAgent(venv.num_actions))
+        mean, std = random_agent_obs_stats(env_fn(env_cfg), 500, 0)
+    for feat in args.feats:
+        torch.manual_seed(0)
+        agent = Agent(venv.observation_shape, venv.num_actions, FeatConfig(kind=Feat(feat)), mean, std)
+        results = {}
+        for bf16 in (False, True):
+            agent.bf16 = bf16
+            torch.manual_seed(1)
+            with torch.no_grad():
+                reward = intrinsic_reward(agent, rollout).rewards
+                idx = torch.arange(2)
+                x = agent.segment_inputs(rollout.stacks(idx))
+                n = 2 * rollout.num_steps
+                actions = rollout.actions[idx].flatten()
+                with agent.autocast():
+                    logits, values = agent.policy(x[:n])
+                    enc, enc_next = agent.encode(x, 2, rollout.num_steps)
+                    torch.manual_seed(2)
+                    aux = agent.features.aux_loss(enc, enc_next, actions, x[:n]).mean().float()
+                    dyn = agent.dynamics_error(enc.features, enc_next.features, actions).mean()
+                adv = torch.linspace(-1, 1, n)
+                losses = ppo_losses(logits.float(), values.float(), actions, rollout.logp[idx].flatten() * 0 - 1.0,
+                                    adv, torch.zeros(n), AgentConfig().clip_coef)  # fmt: skip
+            results[bf16] = {"reward": reward, "policy": losses["policy"], "value": losses["value"],
+                             "entropy": losses["entropy"], "aux": aux, "dynamics": dyn}  # fmt: skip
+        fp, bf = results[False], results[True]
+        rel = {k: (abs(bf[k] - fp[k]).mean() / fp[k].abs().mean().clamp_min(1e-12)).item() for k in fp}
+        corr = np.corrcoef(fp["reward"].flatten().numpy(), bf["reward"].flatten().numpy())[0, 1]
+        out[feat] = {"rel_diff": rel, "reward_corr": float(corr)}
+    return out
+
+
+def machine(device: str) -> dict:
+    import torch
+
+    cpu = "unknown"
+    for line in Path("/proc/cpuinfo").read_text().splitlines():
+        if line.startswith("model name"):
+            cpu = line.split(":", 1)[1].strip()
+            break
+    flags = Path("/proc/cpuinfo").read_text()
+    gpu = torch.cuda.get_device_name(0) if device != "cpu" and torch.cuda.is_available() else "none"
+    return {"cpu": cpu, "cores": len(os.sched_getaffinity(0)), "amx": "amx_bf16" in flags, "gpu": gpu,
+            "torch": torch.__version__, "python": platform.python_version()}  # fmt: skip
+
+
+def table(rows: list[dict]) -> str:
+    head = "| feat | precision | end-to-end SPS | ceiling SPS | ratio | env | policy | reward | optimisation | env-only SPS | peak RSS MB |"
+    lines = [head, "|" + "---|" * 11]
+    for r in rows:
+        p = r["parts_s"]
+        lines.append(
+            f"| {r['feat']} | {r['precision']} | {r['e2e_sps']:.0f} | {r['ceiling_sps']:.0f} | {r['ratio']:.2f} | "
+            f"{p['env']:.2f} s | {p['policy']:.2f} s | {p['reward']:.2f} s | {p['optimisation']:.2f} s | "
+            f"{r['env_only_sps']:.0f} | {r['peak_rss_mb']:.0f} |"
+        )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--feats", default="rf,idf,vae,pixels")
+    parser.add_argument("--precision", default="fp32,bf16", help="fp32, bf16 or both (comma-separated)")
+    parser.add_argument("--game", default="Breakout")
+    parser.add_argument("--num-envs", type=int, default=128)
+    parser.add_argument("--num-steps", type=int, default=128)
+    parser.add_argument("--epochs", type=int, default=3)
+    parser.add_argument("--minibatches", type=int, default=8)
+    parser.add_argument("--updates", type=int, default=2, help="timed end-to-end updates after one warm-up")
+    parser.add_argument("--threads", type=int, default=len(os.sched_getaffinity(0)))
+    parser.add_argument("--workers", type=int, default=len(os.sched_getaffinity(0)), help="env worker processes")
+    parser.add_argument("--lumps", type=int, default=1, help="env lumps stepped in turn (env_lumps)")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--storage", action="store_true", help="also allocate one rollout at 2048 envs x 128 steps")
+    parser.add_argument("--numerics", action="store_true", help="also compare bf16 with fp32 on one batch")
+    parser.add_argument("--quick", action="store_true", help="tiny settings, seconds: checks the harness")
+    parser.add_argument("--no-append", action="store_true", help=f"do not append to {RESULTS.name}")
+    parser.add_argument("--note", default="", help="a line to record with the table (what changed)")
+    parser.add_argument("--one", default=None, help=argparse.SUPPRESS)  # internal: feat,precision in this process
+    args = parser.parse_args()
+    if args.quick:
+        args.num_envs, args.num_steps, args.minibatches, args.updates, args.epochs = 8, 16, 4, 1, 1
+        args.feats, args.precision = args.feats if args.feats != "rf,idf,vae,pixels" else "rf", "fp32"
+    if args.one:
+        args.feat, args.precision = args.one.split(",")
+        print("RESULT " + json.dumps(measure(args)), flush=True)
+        return
+
+    rows = []
+    for feat in args.feats.split(","):
+        for precision in args.precision.split(","):
+            argv = [a for a in sys.argv[1:] if a not in ("--storage", "--numerics")]
+            cmd = [sys.executable, __file__, *argv, "--one", f"{feat},{precision}"]
+            out = subprocess.run(cmd, capture_output=True, text=True)
+            line = next((ln for ln in out.stdout.splitlines() if ln.startswith("RESULT ")), None)
+            if line is None:
+                raise SystemExit(f"{feat}/{precision} failed:\n{out.stderr[-3000:]}")
+            rows.append(json.loads(line[len("RESULT ") :]))
+            print(f"{feat} {precision}: {rows[-1]['e2e_sps']:.0f} SPS (ceiling {rows[-1]['ceiling_sps']:.0f})", flush=True)
+
+    info = machine(args.device)
+    settings = (f"{args.game}, {args.num_envs} envs x {args.num_steps} steps, {args.epochs} epochs x "
+                f"{args.minibatches} minibatches, {args.threads} torch threads, {args.workers} env workers"
+                f"{f' x {args.lumps} lumps' if args.lumps > 1 else ''}, device {args.device}")  # fmt: skip
+    text = [table(rows)]
+    if args.storage:
+        s = storage()
+        text.append(
+            f"\nStorage at {s['num_envs']} envs x {s['num_steps']} steps: {s['stored_gb']:.2f} GB allocated for "
+            f"{s['unique_gb']:.2f} GB of unique frames (ratio {s['ratio']:.3f}; full frame stacks would be "
+            f"{s['full_stacks_gb']:.2f} GB)."
+        )
+    if args.numerics:
+        args.feats = args.feats.split(",")
+        for feat, r in numerics(args).items():
+            rel = ", ".join(f"{k} {v:.2%}" for k, v in r["rel_diff"].items())
+            text.append(f"\nbf16 vs fp32, {feat}: mean relative difference {rel}; reward correlation {r['reward_corr']:.4f}")
+    report = "\n".join(text)
+    print(f"\n{settings}\n{info}\n\n{report}")
+    if not args.no_append:
+        stamp = datetime.datetime.now().strftime("%Y-%m-%d %H:%M")
+        with open(RESULTS, "a") as handle:
+            handle.write(f"\n## {stamp}: {settings}\n\n")
+            handle.write(f"Machine: {info['cpu']}, {info['cores']} cores (AMX-BF16: {info['amx']}), GPU: {info['gpu']}, "
+                         f"torch {info['torch']}, Python {info['python']}.  \n")  # fmt: skip
+            handle.write(f"Command: `python benchmarks/{Path(__file__).name} {' '.join(sys.argv[1:])}`  \n")
+            if args.note:
+                handle.write(f"Note: {args.note}\n")
+            handle.write(f"\n{report}\n")
+        print(f"\nappended to {RESULTS}")
+
+
+if __name__ == "__main__":
+    main()

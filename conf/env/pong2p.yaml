@@ -1,0 +1,8 @@
+# env=pong2p: two-player Pong, one curious agent on both paddles (36 joint actions), no reward;
+# the metric is the episode length (rally length). PettingZoo pong_v3 on multi-agent-ale-py.
+defaults:
+  - /schema/env/pong2p@_here_
+  - _self_
+
+frame_skip: 4
+max_episode_steps: 0   # 0: no cap (the reference has none)

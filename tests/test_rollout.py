@@ -1,0 +1,96 @@
+"""Rollout storage: each frame is stored once, and every observation stack is rebuilt exactly."""
+
+import functools
+
+import numpy as np
+import torch
+
+from curiosity.agent import RandomAgent
+from curiosity.config import AtariConfig
+from curiosity.envs import make_vec_env
+from curiosity.envs.vector import VecEnv
+from curiosity.envs.wrappers import FrameStack, ProcessFrame84
+from curiosity.rollout import Rollout, RolloutCollector
+from tests.fake_env import CountingEnv
+
+
+class Recording:
+    """A VecEnv that remembers every observation it hands out (what the policy saw)."""
+
+    def __init__(self, venv):
+        self.venv, self.seen = venv, []
+        self.num_envs, self.observation_shape = venv.num_envs, venv.observation_shape
+
+    def reset(self):
+        obs = self.venv.reset()
+        self.seen.append(obs.copy())
+        return obs
+
+    def step_async(self, actions):
+        self.venv.step_async(actions)
+
+    def step_wait(self):
+        obs, *rest = self.venv.step_wait()
+        self.seen.append(obs.copy())
+        return (obs, *rest)
+
+
+def stacked_counting_env(lengths=(2, 9)):
+    return FrameStack(ProcessFrame84(CountingEnv(episode_frames=lengths, shape=(84, 84, 3))))
+
+
+def collect_twice(venv, steps):
+    rec = Recording(venv)
+    collector = RolloutCollector(rec, steps, torch.device("cpu"))
+    torch.manual_seed(0)
+    first = collector.collect(RandomAgent(venv.num_actions))
+    second = collector.collect(RandomAgent(venv.num_actions))
+    return rec.seen, first, second
+
+
+def test_stacks_are_rebuilt_exactly_across_resets():
+    venv = VecEnv(functools.partial(stacked_counting_env), seeds=list(range(6)), num_workers=0)
+    seen, first, second = collect_twice(venv, steps=20)
+    assert first.dones.any(dim=1).all()  # every env reset inside the segment, at different steps
+    assert len({tuple(d.nonzero().flatten().tolist()) for d in first.dones}) > 1
+    expected = np.stack(seen[:21], axis=1)  # x_0 .. x_20 as the envs produced them
+    np.testing.assert_array_equal(first.stacks().numpy(), expected)
+    # The next rollout starts from this one's last observation.
+    np.testing.assert_array_equal(second.stacks().numpy(), np.stack(seen[20:41], axis=1))
+    idx = torch.tensor([4, 1])
+    np.testing.assert_array_equal(first.stacks(idx).numpy(), expected[[4, 1]])
+    venv.close()
+
+
+def test_atari_stacks_are_rebuilt_exactly():
+    with make_vec_env(AtariConfig(game="Pong", max_episode_steps=7), seeds=[0, 1, 2], num_workers=0) as venv:
+        seen, first, _ = collect_twice(venv, steps=16)
+    assert first.dones.sum() >= 3
+    np.testing.assert_array_equal(first.stacks().numpy(), np.stack(seen[:17], axis=1))
+
+
+def test_each_frame_is_stored_once():
+    venv = VecEnv(functools.partial(stacked_counting_env), seeds=[0, 1], num_workers=0)
+    _, first, _ = collect_twice(venv, steps=12)
+    assert first.frames.shape == (2, 12 + 4, 84, 84) and first.frames.dtype == torch.uint8
+    assert Rollout.storage_bytes(2, 12, (4, 84, 84)) >= first.frames.numel()
+    venv.close()
+
+
+def test_2048_envs_storage_is_within_1_2x_of_the_unique_frames():
+    frames = 2048 * 128 * 84 * 84
+    ratio = Rollout.storage_bytes(2048, 128, (4, 84, 84)) / frames
+    assert ratio <= 1.2, ratio
+
+
+def test_lumps_collect_the_same_stacks_in_env_order():
+    make = functools.partial(stacked_counting_env)
+    lumps = [Recording(VecEnv(make, seeds=[0, 1, 2], num_workers=0)), Recording(VecEnv(make, seeds=[3, 4], num_workers=0))]
+    collector = RolloutCollector(lumps, 20, torch.device("cpu"))
+    torch.manual_seed(0)
+    rollout = collector.collect(RandomAgent(3))
+    expected = np.concatenate([np.stack(lump.seen[:21], axis=1) for lump in lumps])
+    np.testing.assert_array_equal(rollout.stacks().numpy(), expected)
+    assert {ep["env"] for ep in rollout.episodes} == {0, 1, 2, 3, 4}  # the second lump's envs are 3 and 4
+    for lump in lumps:
+        lump.venv.close()
