@@ -85,13 +85,16 @@ def dry_run(cfg: Config) -> str:
 
 
 def parent_run_id() -> str | None:
-    """The sweep's parent run: from the launching process's environment, else from the sweep dir."""
+    """The sweep's parent run: from the launching process's environment, else from the sweep dir.
+
+    A single run never has one, even if a stale variable was inherited from some earlier sweep's shell.
+    """
+    if not is_multirun():
+        return None
     if os.environ.get(PARENT_RUN_ENV):
         return os.environ[PARENT_RUN_ENV]
-    if is_multirun():
-        path = Path(HydraConfig.get().sweep.dir, PARENT_FILE)
-        return path.read_text().strip() if path.exists() else None
-    return None
+    path = Path(HydraConfig.get().sweep.dir, PARENT_FILE)
+    return path.read_text().strip() if path.exists() else None
 
 
 def record_outcome(status: str, cfg: Config | None = None, error: BaseException | None = None) -> None:

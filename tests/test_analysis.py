@@ -3,6 +3,7 @@ project's own tracking code, and every table number checked against hand-compute
 
 import json
 import math
+import os
 
 import numpy as np
 import pandas as pd
@@ -18,7 +19,7 @@ from analysis.load import load_study
 from analysis.report import build, log_to_parents
 from curiosity.config import TrackingConfig, flatten, run_key, to_plain, validate
 from curiosity.sweep import SweepCallback
-from curiosity.tracking import Tracker
+from curiosity.tracking import PARENT_RUN_ENV, Tracker
 from tests.conftest import CONF, cli
 
 # -- the statistics, by hand -----------------------------------------------------------------------
@@ -97,7 +98,10 @@ def make_parent(uri, overrides, params, tmp_path):
          "hydra": {"overrides": {"task": overrides}, "sweeper": {"params": params},
                    "job": {"config_name": "config"}, "sweep": {"dir": str(tmp_path / "multirun")}}}
     )  # fmt: skip
-    SweepCallback().on_multirun_start(config)
+    try:
+        SweepCallback().on_multirun_start(config)
+    finally:
+        os.environ.pop(PARENT_RUN_ENV, None)  # set for the sweep's jobs; must not leak into later tests' runs
     client = MlflowClient(uri)
     [parent] = client.search_runs([client.get_experiment_by_name("curiosity").experiment_id], "tags.is_sweep = 'true'")
     return parent

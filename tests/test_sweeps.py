@@ -16,7 +16,7 @@ from omegaconf import OmegaConf
 from curiosity.config import AtariConfig
 from curiosity.envs import env_fn
 from curiosity.sweep import cpu_share
-from curiosity.tracking import prepare_experiment
+from curiosity.tracking import PARENT_RUN_ENV, prepare_experiment
 from tests.conftest import CONF, ROOT, cli
 from tests.services import mlflow_server, postgres, slurm_cluster
 
@@ -134,6 +134,14 @@ def test_parallel_sweep_then_rerun_creates_nothing(tmp_path, store):
     assert "sweep: 4 jobs: 4 already finished" in again.stdout
     _, parents, children_after = runs_of(store)
     assert len(parents) == 1 and len(children_after) == 4
+
+
+def test_single_run_ignores_a_parent_left_over_from_an_earlier_sweep(tmp_path, store, monkeypatch):
+    monkeypatch.setenv(PARENT_RUN_ENV, "0123456789abcdef0123456789abcdef")  # e.g. exported by a sweep in this shell
+    out = cli(["scale=smoke", "env.game=Pong"], cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-3000:]
+    _, parents, [run] = runs_of(store)
+    assert parents == [] and "mlflow.parentRunId" not in run.data.tags and run.info.status == "FINISHED"
 
 
 @pytest.mark.slow
