@@ -3,6 +3,7 @@
     python benchmarks/throughput.py                        # the paper's settings on Breakout, fp32 and bf16
     python benchmarks/throughput.py --feats rf --precision fp32 --num-envs 32
     python benchmarks/throughput.py --storage --numerics   # also the 2048-env storage figure and the bf16 check
+    python benchmarks/throughput.py --env mario --feats rf --num-envs 64   # Super Mario Bros 1-1 (or pong2p)
     python benchmarks/throughput.py --quick                # seconds; what the test runs
 
 For each feat (each in a fresh process, so peak memory is its own), after one warm-up update:
@@ -22,6 +23,7 @@ import datetime
 import json
 import os
 import platform
+import shlex
 import subprocess
 import sys
 import time
@@ -45,13 +47,27 @@ def peak_rss_mb(pids: list[int]) -> float:
     return total / 1024
 
 
+def env_config(args):
+    from curiosity.config import AtariConfig, MarioConfig, Pong2PConfig
+
+    configs = {"atari": lambda: AtariConfig(game=args.game), "mario": lambda: MarioConfig(level=args.level),
+               "pong2p": Pong2PConfig}  # fmt: skip
+    if args.env not in configs:
+        raise SystemExit(f"--env {args.env!r}: choose one of {', '.join(configs)}")
+    return configs[args.env]()
+
+
+def env_label(args) -> str:
+    return {"atari": args.game, "mario": f"Mario-{args.level}", "pong2p": "Pong2P"}[args.env]
+
+
 def measure(args) -> dict:
     """One feat at one precision: end-to-end SPS, each part alone, the ceiling, peak memory."""
     import numpy as np
     import torch
 
     from curiosity.agent import Agent
-    from curiosity.config import AgentConfig, AtariConfig, Feat, FeatConfig
+    from curiosity.config import AgentConfig, Feat, FeatConfig
     from curiosity.envs import env_fn, make_vec_env, random_agent_obs_stats
     from curiosity.networks import sample_actions
     from curiosity.ppo import gae, normalize_advantages, ppo_update
@@ -62,7 +78,7 @@ def measure(args) -> dict:
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     device = resolve_device(args.device)
-    env_cfg = AtariConfig(game=args.game)
+    env_cfg = env_config(args)
     cfg = AgentConfig(update_epochs=args.epochs, num_minibatches=args.minibatches)
     batch = args.num_envs * args.num_steps
     lumps = [make_vec_env(env_cfg, [int(s) for s in part], args.workers)
@@ -159,14 +175,14 @@ def numerics(args) -> dict:
     import torch
 
     from curiosity.agent import Agent, RandomAgent
-    from curiosity.config import AgentConfig, AtariConfig, Feat, FeatConfig
+    from curiosity.config import AgentConfig, Feat, FeatConfig
     from curiosity.envs import env_fn, make_vec_env, random_agent_obs_stats
     from curiosity.ppo import ppo_losses
     from curiosity.reward import intrinsic_reward
     from curiosity.rollout import RolloutCollector
 
     torch.set_num_threads(args.threads)
-    env_cfg = AtariConfig(game=args.game)
+    env_cfg = env_config(args)
     out = {}
     with make_vec_env(env_cfg, list(range(16)), 0) as venv:
         rollout = RolloutCollector(venv, 64, torch.device("cpu")).collect(RandomAgent(venv.num_actions))
@@ -233,7 +249,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--feats", default="rf,idf,vae,pixels")
     parser.add_argument("--precision", default="fp32,bf16", help="fp32, bf16 or both (comma-separated)")
-    parser.add_argument("--game", default="Breakout")
+    parser.add_argument("--env", default="atari", help="atari, mario or pong2p")
+    parser.add_argument("--game", default="Breakout", help="the ALE game (--env atari)")
+    parser.add_argument("--level", default="1-1", help="the Mario level (--env mario)")
     parser.add_argument("--num-envs", type=int, default=128)
     parser.add_argument("--num-steps", type=int, default=128)
     parser.add_argument("--epochs", type=int, default=3)
@@ -250,6 +268,7 @@ def main() -> None:
     parser.add_argument("--note", default="", help="a line to record with the table (what changed)")
     parser.add_argument("--one", default=None, help=argparse.SUPPRESS)  # internal: feat,precision in this process
     args = parser.parse_args()
+    env_config(args)  # a bad --env fails here, before any child process
     if args.quick:
         args.num_envs, args.num_steps, args.minibatches, args.updates, args.epochs = 8, 16, 4, 1, 1
         args.feats, args.precision = args.feats if args.feats != "rf,idf,vae,pixels" else "rf", "fp32"
@@ -268,10 +287,10 @@ def main() -> None:
             if line is None:
                 raise SystemExit(f"{feat}/{precision} failed:\n{out.stderr[-3000:]}")
             rows.append(json.loads(line[len("RESULT ") :]))
-            print(f"{feat} {precision}: {rows[-1]['e2e_sps']:.0f} SPS (ceiling {rows[-1]['ceiling_sps']:.0f})", flush=True)
+            print(table(rows[-1:]).splitlines()[-1], flush=True)  # each row as it comes: hours at paper settings
 
     info = machine(args.device)
-    settings = (f"{args.game}, {args.num_envs} envs x {args.num_steps} steps, {args.epochs} epochs x "
+    settings = (f"{env_label(args)}, {args.num_envs} envs x {args.num_steps} steps, {args.epochs} epochs x "
                 f"{args.minibatches} minibatches, {args.threads} torch threads, {args.workers} env workers"
                 f"{f' x {args.lumps} lumps' if args.lumps > 1 else ''}, device {args.device}")  # fmt: skip
     text = [table(rows)]
@@ -295,7 +314,7 @@ def main() -> None:
             handle.write(f"\n## {stamp}: {settings}\n\n")
             handle.write(f"Machine: {info['cpu']}, {info['cores']} cores (AMX-BF16: {info['amx']}), GPU: {info['gpu']}, "
                          f"torch {info['torch']}, Python {info['python']}.  \n")  # fmt: skip
-            handle.write(f"Command: `python benchmarks/{Path(__file__).name} {' '.join(sys.argv[1:])}`  \n")
+            handle.write(f"Command: `python benchmarks/{Path(__file__).name} {shlex.join(sys.argv[1:])}`  \n")
             if args.note:
                 handle.write(f"Note: {args.note}\n")
             handle.write(f"\n{report}\n")

@@ -21,10 +21,12 @@ def load_benchmark():
 
 
 @pytest.mark.slow
-def test_quick_benchmark_prints_a_table():
-    out = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--no-append", "--storage"],
+@pytest.mark.parametrize("env", ["atari", "mario"])
+def test_quick_benchmark_prints_a_table(env):
+    out = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--no-append", "--storage", "--env", env],
                          capture_output=True, text=True, timeout=600)  # fmt: skip
     assert out.returncode == 0, out.stderr[-3000:]
+    assert ("Mario-1-1, 8 envs" if env == "mario" else "Breakout, 8 envs") in out.stdout
     row = next(line for line in out.stdout.splitlines() if line.startswith("| rf | fp32 |"))
     cells = [c.strip() for c in row.strip("|").split("|")]
     e2e, ceiling, ratio = float(cells[2]), float(cells[3]), float(cells[4])
@@ -36,7 +38,13 @@ def test_quick_benchmark_prints_a_table():
 def test_bf16_intrinsic_rewards_and_losses_match_fp32(feat):
     # The tolerance stated in the README: every quantity within 2% (mean relative difference) and
     # intrinsic rewards correlated above 0.999 with their fp32 values.
-    result = load_benchmark().numerics(SimpleNamespace(threads=2, game="Breakout", feats=[feat]))[feat]
+    result = load_benchmark().numerics(SimpleNamespace(threads=2, env="atari", game="Breakout", feats=[feat]))[feat]
     assert result["reward_corr"] > 0.999
     for key, rel in result["rel_diff"].items():
         assert rel < 0.02, (key, rel)
+
+
+def test_unknown_env_is_refused_with_the_choices():
+    out = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--no-append", "--env", "doom"],
+                         capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert out.returncode != 0 and "--env 'doom': choose one of atari, mario, pong2p" in out.stderr
