@@ -31,6 +31,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+import curiosity  # noqa: E402,F401  (before torch: it sets the allocator's huge-page switch, as run.py does)
 RESULTS = Path(__file__).with_name("RESULTS.md")
 
 
@@ -197,7 +198,7 @@ def numerics(args) -> dict:
             with torch.no_grad():
                 reward = intrinsic_reward(agent, rollout).rewards
                 idx = torch.arange(2)
-                x = agent.segment_inputs(rollout.stacks(idx))
+                x = agent.segment_inputs(rollout, idx)
                 n = 2 * rollout.num_steps
                 actions = rollout.actions[idx].flatten()
                 with agent.autocast():

@@ -16,6 +16,7 @@ from curiosity.config import Feat, FeatConfig
 from curiosity.dynamics import MLPDynamics, UNetDynamics, prediction_error
 from curiosity.features import Encoding, make_feature_space
 from curiosity.networks import ObsNormalizer, Policy
+from curiosity.rollout import Rollout
 
 
 def split_next(h: torch.Tensor, num_envs: int, num_steps: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -44,6 +45,9 @@ class Agent(nn.Module):
             self.dynamics = UNetDynamics(obs_shape, num_actions)
         else:
             self.dynamics = MLPDynamics(feat.dim, num_actions)
+        # Channels-last conv weights (with channels-last inputs, see ObsNormalizer) let oneDNN skip its
+        # layout reorders: 1.4x (fp32) to 1.6x (bf16) on the CNNs' forward + backward on CPU; same math.
+        self.to(memory_format=torch.channels_last)
 
     def autocast(self):
         """bfloat16 autocast for the network passes when precision=bf16 (callers cast outputs to float)."""
@@ -69,10 +73,10 @@ class Agent(nn.Module):
         """
         return prediction_error(self.dynamics(phi.detach(), actions), phi_next.detach())
 
-    def segment_inputs(self, stacks: torch.Tensor) -> torch.Tensor:
-        """(m, T + 1, ...) observations -> normalised [x_{e,t} for e, t < T] + [x_{e,T} for e]:
+    def segment_inputs(self, rollout: Rollout, envs: torch.Tensor | slice) -> torch.Tensor:
+        """The chosen envs' observations, normalised, as [x_{e,t} for e, t < T] + [x_{e,T} for e]:
         the layout encode() and split_next() expect."""
-        return self.obs_norm(torch.cat([stacks[:, :-1].flatten(0, 1), stacks[:, -1]]))
+        return self.obs_norm(rollout.segment_stacks(envs))
 
 
 class RandomAgent(nn.Module):

@@ -91,7 +91,12 @@ class ObsNormalizer(nn.Module):
         self.std.fill_(std)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return (obs.float() - self.mean) / self.std
+        if obs.dim() != 4:
+            return (obs.float() - self.mean) / self.std
+        # One copy to float in channels-last layout (the one the convs run fastest in), normalised in place
+        # against a mean in the same layout, so every pass streams through memory.
+        x = obs.to(torch.float32, memory_format=torch.channels_last)
+        return x.sub_(self.mean[None].contiguous(memory_format=torch.channels_last)).div_(self.std)
 
 
 class Policy(nn.Module):

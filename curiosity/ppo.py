@@ -96,7 +96,7 @@ def ppo_update(
         for start in range(0, e, envs_per_batch):
             idx = order[start : start + envs_per_batch]
             m = len(idx)
-            x = agent.segment_inputs(rollout.stacks(idx))
+            x = agent.segment_inputs(rollout, idx)
             actions = rollout.actions[idx].flatten()
             with agent.autocast():
                 logits, values = agent.policy(x[: m * t])

@@ -33,7 +33,7 @@ def intrinsic_reward(agent: Agent, rollout: Rollout) -> IntrinsicReward:
     total = total_sq = None
     for lo in range(0, e, chunk):
         hi = min(e, lo + chunk)
-        x = agent.segment_inputs(rollout.stacks(slice(lo, hi)))
+        x = agent.segment_inputs(rollout, slice(lo, hi))
         actions = rollout.actions[lo:hi].flatten()
         with agent.autocast():
             enc, enc_next = agent.encode(x, hi - lo, t)

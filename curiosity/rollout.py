@@ -52,12 +52,25 @@ class Rollout:
         Slot k of x_t is frames[t + k] (the newest, k = K-1, is frames[t + K - 1]), except that no
         slot reaches back past the first frame of x_t's episode: a fresh episode repeats it.
         """
-        frames, starts = self.frames[envs], self.starts[envs]
-        t = torch.arange(self.num_steps + 1, device=frames.device)
-        k = torch.arange(self.stack, device=frames.device)
-        index = torch.maximum(t[None, :, None] + k[None, None, :], starts[:, :, None])  # (m, T + 1, K)
-        rows = torch.arange(frames.shape[0], device=frames.device)[:, None, None]
-        return frames[rows, index]
+        return self.frames.flatten(0, 1)[self._frame_index(envs)]
+
+    def segment_stacks(self, envs: torch.Tensor | slice = slice(None)) -> torch.Tensor:
+        """The same stacks as (m * T + m, K, H, W): [x_{e,t} for e, t < T], then [x_{e,T} for e].
+
+        The layout of the update's network passes (see agent.split_next), gathered in one pass
+        rather than gathered and then concatenated.
+        """
+        index = self._frame_index(envs)
+        return self.frames.flatten(0, 1)[torch.cat([index[:, :-1].flatten(0, 1), index[:, -1]])]
+
+    def _frame_index(self, envs: torch.Tensor | slice) -> torch.Tensor:
+        """(m, T + 1, K) row of each stack slot in frames.flatten(0, 1)."""
+        dev = self.frames.device
+        env_ids = torch.arange(self.num_envs, device=dev)[envs]
+        t = torch.arange(self.num_steps + 1, device=dev)
+        k = torch.arange(self.stack, device=dev)
+        index = torch.maximum(t[None, :, None] + k[None, None, :], self.starts[envs][:, :, None])
+        return env_ids[:, None, None] * self.frames.shape[1] + index
 
     @staticmethod
     def storage_bytes(num_envs: int, num_steps: int, obs_shape: tuple[int, ...]) -> int:

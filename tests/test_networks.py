@@ -100,6 +100,27 @@ def test_feature_spaces_shapes(kind, shape):
     assert agent.dynamics_error(enc.features, enc_next.features, torch.zeros(6, dtype=torch.long)).shape == (6,)
 
 
+@pytest.mark.parametrize("kind", ["rf", "idf", "vae", "pixels"])
+def test_channels_last_layout_changes_no_result(kind):
+    agent = make_agent(kind)
+    obs = torch.randint(0, 256, (2 * 3 + 2, *OBS), dtype=torch.uint8)
+    x = agent.obs_norm(obs)
+    reference = (obs.float() - agent.obs_norm.mean) / agent.obs_norm.std  # plain NCHW
+    assert x.is_contiguous(memory_format=torch.channels_last) and not reference.is_contiguous(
+        memory_format=torch.channels_last
+    )
+    assert torch.equal(x, reference)
+    assert agent.policy.trunk.convs[0].weight.is_contiguous(memory_format=torch.channels_last)
+    nchw = make_agent(kind).to(memory_format=torch.contiguous_format)
+    assert not nchw.policy.trunk.convs[0].weight.is_contiguous(memory_format=torch.channels_last)
+    actions = torch.arange(6) % NA
+    for net, inp in ((agent, x), (nchw, reference)):
+        enc, enc_next = net.encode(inp, 2, 3)
+        net.out = (*net.policy(inp), enc.features, net.dynamics_error(enc.features, enc_next.features, actions))
+    for fast, plain in zip(agent.out, nchw.out):
+        torch.testing.assert_close(fast, plain, rtol=1e-4, atol=1e-4)
+
+
 @pytest.mark.parametrize("spherical,channels", [(True, 4), (False, 8)])
 def test_vae_decoder_output(spherical, channels):
     agent = make_agent("vae", spherical=spherical)

@@ -59,6 +59,10 @@ def test_stacks_are_rebuilt_exactly_across_resets():
     np.testing.assert_array_equal(second.stacks().numpy(), np.stack(seen[20:41], axis=1))
     idx = torch.tensor([4, 1])
     np.testing.assert_array_equal(first.stacks(idx).numpy(), expected[[4, 1]])
+    # The update's layout: every x_t (t < T) of the chosen envs in env-major order, then their x_T.
+    segment = np.concatenate([expected[[4, 1], :-1].reshape(-1, *expected.shape[2:]), expected[[4, 1], -1]])
+    np.testing.assert_array_equal(first.segment_stacks(idx).numpy(), segment)
+    np.testing.assert_array_equal(first.segment_stacks(slice(1, 3)).numpy()[-2:], expected[1:3, -1])
     venv.close()
 
 
