@@ -46,7 +46,8 @@ class Agent(nn.Module):
         else:
             self.dynamics = MLPDynamics(feat.dim, num_actions)
         # Channels-last conv weights (with channels-last inputs, see ObsNormalizer) let oneDNN skip its
-        # layout reorders: 1.4x (fp32) to 1.6x (bf16) on the CNNs' forward + backward on CPU; same math.
+        # layout reorders: optimisation epochs 1.4x (fp32) and 1.5x (bf16) faster on CPU
+        # (benchmarks/RESULTS.md); same math.
         self.to(memory_format=torch.channels_last)
 
     def autocast(self):
