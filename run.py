@@ -6,20 +6,36 @@ anything trains; curiosity.trainer.train runs it and records it in MLflow.
 """
 
 import logging
+import signal
 import sys
 
 import hydra
 from omegaconf import DictConfig
 
 from curiosity.config import ConfigError, validate
-from curiosity.sweep import available_cores, dry_run, is_multirun, parent_run_id, record_outcome, share_machine
-from curiosity.tracking import RunInProgress
+from curiosity.sweep import (
+    available_cores,
+    dry_run,
+    is_multirun,
+    parent_run_id,
+    record_outcome,
+    scrub_hydra_files,
+    share_machine,
+)
+from curiosity.tracking import CheckpointError, Diverged, Preempted, RunInProgress
 
 log = logging.getLogger("curiosity")
+
+# What a single run's exit status means (a multirun job records the same in its outcome.json instead).
+EXIT_BAD_INPUT = 2  # the config, the store or a checkpoint cannot train: the message says why
+EXIT_DIVERGED = 3  # a loss, reward or parameter stopped being finite; the last good checkpoint is kept
+EXIT_SIGTERM = 128 + signal.SIGTERM  # preempted: checkpointed, resumable; run the same command again
+EXIT_SIGINT = 128 + signal.SIGINT
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="config")
 def main(cfg: DictConfig) -> str:
+    scrub_hydra_files()
     typed = None
     try:
         typed = share_machine(validate(cfg), available_cores())
@@ -29,22 +45,33 @@ def main(cfg: DictConfig) -> str:
             from curiosity.trainer import train  # torch loads only once the config is known to be good
 
             status = train(typed, parent_run_id())
-    except (ConfigError, RunInProgress) as err:
-        if not is_multirun():
-            log.error("%s", err)
-            sys.exit(2)
-        log.error("job failed: %s", err)
-        record_outcome("busy" if isinstance(err, RunInProgress) else "failed", typed, err)
-        return "failed"
-    except Exception as err:
-        if not is_multirun():
-            raise
-        # One failed cell must not stop the sweep; the sweep's summary lists it at the end.
-        log.exception("job failed")
-        record_outcome("failed", typed, err)
-        return "failed"
+    except BaseException as err:
+        return stopped(err, typed)
     if is_multirun():
         record_outcome(status, typed)
+    return status
+
+
+def stopped(err: BaseException, typed) -> str:
+    """One line saying why, and the exit status (single run) or the outcome (multirun job) that goes with it."""
+    expected = (ConfigError, RunInProgress, CheckpointError, Diverged, Preempted, KeyboardInterrupt)
+    if not isinstance(err, expected) and not isinstance(err, Exception):
+        raise err  # SystemExit and the like: not ours to report
+    status = {RunInProgress: "busy", Preempted: "preempted", KeyboardInterrupt: "interrupted"}.get(type(err), "failed")
+    if not is_multirun():
+        if not isinstance(err, expected):
+            raise err  # a bug: the traceback is the report
+        log.error("%s", err or type(err).__name__)
+        code = {Diverged: EXIT_DIVERGED, Preempted: EXIT_SIGTERM, KeyboardInterrupt: EXIT_SIGINT}
+        sys.exit(code.get(type(err), EXIT_BAD_INPUT))
+    # One failed cell must not stop the sweep; the sweep's summary lists it at the end.
+    if isinstance(err, expected):
+        log.error("job %s: %s", status, err or type(err).__name__)
+    else:
+        log.exception("job failed")
+    record_outcome(status, typed, err)
+    if isinstance(err, KeyboardInterrupt):
+        raise err  # Ctrl-C stops the whole sweep
     return status
 
 

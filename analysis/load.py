@@ -21,8 +21,7 @@ import pandas as pd
 from mlflow import MlflowClient
 from mlflow.entities import Run
 
-from curiosity.config import VOLATILE_KEYS, TrackingConfig
-from curiosity.tracking import CHECKPOINT_TAG, CURVE_ARTIFACT, CURVE_INDEX, tracking_uri
+from curiosity.schema import CHECKPOINT_TAG, CURVE_ARTIFACT, CURVE_INDEX, VOLATILE_KEYS, TrackingConfig, tracking_uri
 
 log = logging.getLogger(__name__)
 

@@ -71,10 +71,10 @@ def measure(args) -> dict:
     from curiosity.config import AgentConfig, Feat, FeatConfig
     from curiosity.envs import env_fn, make_vec_env, random_agent_obs_stats
     from curiosity.networks import sample_actions
-    from curiosity.ppo import gae, normalize_advantages, ppo_update
-    from curiosity.reward import RewardNormalizer, intrinsic_reward, mix_rewards
+    from curiosity.reward import RewardNormalizer
     from curiosity.rollout import RolloutCollector
-    from curiosity.trainer import learn, resolve_device
+    from curiosity.ppo import learn
+    from curiosity.trainer import resolve_device
 
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -128,18 +128,9 @@ def measure(args) -> dict:
             sync()
         parts["policy"] = time.perf_counter() - start
 
-        start = time.perf_counter()
-        intrinsic = intrinsic_reward(agent, rollout)
-        rewards = norm(mix_rewards(rollout.ext_rewards, intrinsic.rewards, cfg.ext_coeff, cfg.int_coeff))
-        adv, ret = gae(rewards, rollout.values, rollout.last_values, rollout.dones, cfg.gamma, cfg.gae_lambda, False)
-        adv = normalize_advantages(adv)
-        sync()
-        parts["reward"] = time.perf_counter() - start
-
-        start = time.perf_counter()
-        ppo_update(agent, optimizer, rollout, adv, ret, intrinsic.features, cfg, rng)
-        sync()
-        parts["optimisation"] = time.perf_counter() - start
+        # learn() times its own two phases (its .item() calls synchronise a GPU before each reading).
+        metrics = learn(agent, optimizer, norm, rollout, cfg, rng)
+        parts["reward"], parts["optimisation"] = metrics["perf/reward_s"], metrics["perf/update_s"]
 
         ceiling = batch / sum(parts.values())
         pids = [os.getpid(), *(p.pid for lump in lumps for p in lump._procs)]
@@ -159,11 +150,11 @@ def storage(num_envs: int = 2048, num_steps: int = 128) -> dict:
     """Allocate (and touch) one rollout's buffers at the Mario scaling experiment's 2048 envs."""
     import torch
 
-    from curiosity.rollout import Rollout
+    from curiosity.config import rollout_bytes
 
     k, h, w = 4, 84, 84
     frames = torch.ones((num_envs, num_steps + k, h, w), dtype=torch.uint8)  # touched: the pages are real
-    stored = Rollout.storage_bytes(num_envs, num_steps, (k, h, w))
+    stored = rollout_bytes(num_envs, num_steps, (k, h, w))
     unique = num_envs * num_steps * h * w
     del frames
     return {"num_envs": num_envs, "num_steps": num_steps, "stored_gb": stored / 1e9, "unique_gb": unique / 1e9,

@@ -9,8 +9,8 @@ in a file or on the command line fails while composing. Two holes remain, and `v
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
+import math
+import os
 import re
 from dataclasses import dataclass, field
 from enum import Enum
@@ -127,8 +127,10 @@ class ScaleConfig:
 @dataclass
 class TrackingConfig:
     # None: $MLFLOW_TRACKING_URI if set, else sqlite:///<cwd>/mlflow.db with artifacts in <cwd>/mlruns.
+    # Never put a password here: see the README's "Secrets" (MLflow's environment variables).
     uri: Optional[str] = None
     experiment: str = "curiosity"
+    lease_seconds: float = 120.0  # a trainer that has not renewed its lease for this long counts as dead
 
 
 @dataclass
@@ -169,28 +171,6 @@ def register_configs() -> None:
 
 register_configs()
 
-# Keys that change how a run executes or where it is recorded, never what it learns: they stay out
-# of the run key, so the same experiment resumes on another device or with another worker count.
-VOLATILE_KEYS = (
-    "tracking", "video", "device", "threads", "env_workers", "env_lumps", "checkpoint_minutes", "progress", "dry_run"
-)  # fmt: skip
-
-
-def run_key(cfg: Config) -> str:
-    """A short hash of everything that defines the experiment (the resolved config minus VOLATILE_KEYS).
-
-    A random agent learns nothing, so only the env, the budget and the seed define it: one random
-    baseline per game and seed, whichever feat or PPO setting a sweep crosses it with.
-    """
-    data = to_plain(cfg)
-    for key in VOLATILE_KEYS:
-        data.pop(key, None)
-    if cfg.agent.policy == PolicyKind.random:
-        data = {"env": data["env"], "scale": data["scale"], "seed": data["seed"], "agent": data["agent"]["name"]}
-    blob = json.dumps(data, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
-
-
 def to_plain(cfg: Config) -> dict:
     """The config as JSON-ready dicts (enums as their values)."""
 
@@ -229,6 +209,98 @@ def _unknown_keys(node: DictConfig, prefix: str = "") -> list[tuple[str, list[st
     return found
 
 
+TRACKING_SCHEMES = ("sqlite", "http", "https", "postgresql", "mysql", "mssql", "file", "databricks")
+OBS_SHAPE = (4, 84, 84)  # every family's observation (curiosity/envs: the family contract)
+
+
+def rollout_bytes(num_envs: int, num_steps: int, obs_shape: tuple[int, ...] = OBS_SHAPE) -> int:
+    """Bytes of one rollout's buffers (curiosity/rollout.py: frames, episode starts, actions, log-probs,
+    values, rewards, dones): each observation's newest frame once, plus x_0's stack."""
+    k, h, w = obs_shape
+    per_step = 8 + 8 + 4 + 4 + 4 + 1
+    return num_envs * ((num_steps + k) * h * w + num_steps * per_step + 8 + 4)
+
+
+def memory_lower_bound(scale: ScaleConfig, num_minibatches: int) -> int:
+    """Bytes a run needs at least: the rollout, plus one minibatch's float32 observations and their copy."""
+    k, h, w = OBS_SHAPE
+    minibatch = scale.num_envs // max(1, num_minibatches) * (scale.num_steps + 1) * k * h * w * 4
+    return rollout_bytes(scale.num_envs, scale.num_steps) + 2 * minibatch
+
+
+def machine_memory() -> int:
+    """Physical memory, or this process's cgroup limit where one is lower (containers, SLURM)."""
+    total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    try:
+        limit = open("/sys/fs/cgroup/memory.max").read().strip()
+        if limit.isdigit():
+            total = min(total, int(limit))
+    except OSError:
+        pass
+    return total
+
+
+def _check_numbers(typed: Config) -> None:
+    """Values that can only crash or produce NaN, refused before anything exists in the store."""
+    agent, scale = typed.agent, typed.scale
+    for name in ("ext_coeff", "int_coeff", "gamma", "gae_lambda", "lr", "clip_coef", "ent_coef", "vf_coef"):
+        if not math.isfinite(getattr(agent, name)):
+            raise ConfigError(f"agent.{name}={getattr(agent, name)} must be a finite number")
+    ranges = {"lr": (0, None), "clip_coef": (0, None), "gamma": (0, 1), "gae_lambda": (0, 1)}
+    for name, (lo, hi) in ranges.items():
+        value = getattr(agent, name)
+        if value <= lo or (hi is not None and value > hi):
+            raise ConfigError(f"agent.{name}={value} must be in ({lo}, {hi if hi is not None else 'inf'}]")
+    for name in ("ent_coef", "vf_coef"):
+        if getattr(agent, name) < 0:
+            raise ConfigError(f"agent.{name}={getattr(agent, name)} must be >= 0")
+    if typed.feat.dim < 1:
+        raise ConfigError(f"feat.dim={typed.feat.dim} must be a positive integer (features of zero size are empty)")
+    if agent.policy == PolicyKind.ppo and scale.obs_norm_steps < 1:
+        raise ConfigError(f"scale.obs_norm_steps={scale.obs_norm_steps} must be >= 1: the observation std is estimated from them")
+    if typed.seed < 0:
+        raise ConfigError(f"seed={typed.seed} must be >= 0")
+    if typed.threads < 0:
+        raise ConfigError(f"threads={typed.threads}; valid: 0 (every core this job may use) or a positive count")
+    if typed.env_workers < -1:
+        raise ConfigError(f"env_workers={typed.env_workers}; valid: -1 (one per core), 0 (in-process) or a count")
+    if typed.tracking.lease_seconds <= 0:
+        raise ConfigError(f"tracking.lease_seconds={typed.tracking.lease_seconds} must be > 0")
+    need, have = memory_lower_bound(scale, agent.num_minibatches), machine_memory()
+    if need > have:
+        raise ConfigError(
+            f"scale.num_envs={scale.num_envs} x scale.num_steps={scale.num_steps} needs at least {need / 2**30:.1f} GiB "
+            f"(rollout and one minibatch), more than this machine's {have / 2**30:.1f} GiB; use fewer envs or steps"
+        )
+
+
+def _check_environment(typed: Config) -> None:
+    """Settings that name something outside the config: a device, a tracking store, a file."""
+    if typed.device != "auto" and typed.device != "cpu" and not re.fullmatch(r"cuda(:\d+)?", typed.device):
+        raise ConfigError(f"device={typed.device!r}; valid: auto, cpu, cuda, cuda:<index>")
+    if typed.device.startswith("cuda"):
+        import torch
+
+        count = torch.cuda.device_count()
+        index = int(typed.device.partition(":")[2] or 0)
+        if index >= count:
+            raise ConfigError(
+                f"device={typed.device} but this machine has {count} CUDA device(s); valid: auto, cpu"
+                + "".join(f", cuda:{i}" for i in range(count))
+            )
+    uri = os.environ.get("MLFLOW_TRACKING_URI") or typed.tracking.uri
+    if uri:
+        scheme = uri.split(":", 1)[0].split("+", 1)[0].lower() if "://" in uri or uri.startswith("file:") else ""
+        if scheme not in TRACKING_SCHEMES:
+            where = "$MLFLOW_TRACKING_URI" if os.environ.get("MLFLOW_TRACKING_URI") else "tracking.uri"
+            raise ConfigError(
+                f"{where} has an unknown scheme {scheme or '(none)'!r}; valid: "
+                + ", ".join(f"{s}://" for s in TRACKING_SCHEMES)
+            )
+    if typed.init_from and typed.init_from.endswith(".pt") and not os.path.isfile(typed.init_from):
+        raise ConfigError(f"init_from={typed.init_from!r}: no such checkpoint file")
+
+
 def validate(cfg: DictConfig) -> Config:
     """Turn the composed config into typed objects, or raise ConfigError naming what is wrong."""
     unknown = _unknown_keys(cfg)
@@ -263,8 +335,6 @@ def validate(cfg: DictConfig) -> Config:
         raise ConfigError(f"agent.update_epochs={agent.update_epochs} must be at least 1")
     if typed.feat.layernorm and typed.feat.kind in (Feat.vae, Feat.pixels):
         raise ConfigError(f"feat.layernorm=true works with feat=rf or feat=idf, not feat={typed.feat.kind.value}")
-    if typed.device != "auto" and typed.device != "cpu" and not typed.device.startswith("cuda"):
-        raise ConfigError(f"device={typed.device!r}; valid: auto, cpu, cuda, cuda:<index>")
     if typed.init_from is not None:
         if typed.agent.policy != PolicyKind.ppo:
             raise ConfigError(f"init_from={typed.init_from!r} needs a learning agent, not agent={typed.agent.name}")
@@ -279,6 +349,8 @@ def validate(cfg: DictConfig) -> Config:
             raise ConfigError(f"init_from={typed.init_from!r}: env.{key} is not a key of env={typed.env.kind}")
     if typed.checkpoint_minutes < 0:
         raise ConfigError(f"checkpoint_minutes={typed.checkpoint_minutes} must be >= 0")
+    _check_numbers(typed)
+    _check_environment(typed)
 
     from curiosity.envs import validate_env
 

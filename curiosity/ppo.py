@@ -1,7 +1,11 @@
-"""Advantages and the PPO update with the curiosity losses (reference §2.4-§2.6)."""
+"""The algorithm's update: reward -> mixing -> normalisation -> GAE -> PPO epochs (reference §2.3-§2.6).
+
+`learn` is the whole step after a rollout; the trainer and the benchmark both call it.
+"""
 
 from __future__ import annotations
 
+import time
 from collections import defaultdict
 
 import numpy as np
@@ -11,7 +15,47 @@ from torch.nn import functional as F
 from curiosity.agent import Agent
 from curiosity.config import AgentConfig
 from curiosity.features import Encoding
+from curiosity.reward import RewardNormalizer, intrinsic_reward, mix_rewards
 from curiosity.rollout import Rollout
+
+
+def learn(
+    agent: Agent,
+    optimizer: torch.optim.Optimizer,
+    reward_norm: RewardNormalizer,
+    rollout: Rollout,
+    cfg: AgentConfig,
+    rng: np.random.Generator,
+) -> dict[str, float]:
+    """Reward (with the pre-update networks), advantages, then the PPO epochs; returns this update's metrics."""
+    start = time.perf_counter()
+    intrinsic = intrinsic_reward(agent, rollout)
+    rewards = mix_rewards(rollout.ext_rewards, intrinsic.rewards, cfg.ext_coeff, cfg.int_coeff)
+    if cfg.norm_rew:
+        rewards = reward_norm(rewards)
+    advantages, returns = gae(
+        rewards, rollout.values, rollout.last_values, rollout.dones, cfg.gamma, cfg.gae_lambda, cfg.use_dones
+    )
+    adv_mean = advantages.mean().item()
+    if cfg.norm_adv:
+        advantages = normalize_advantages(advantages)
+    reward_s = time.perf_counter() - start
+
+    losses = ppo_update(agent, optimizer, rollout, advantages, returns, intrinsic.features, cfg, rng)
+    return {
+        "int/reward_mean": intrinsic.rewards.mean().item(),
+        "int/reward_std": intrinsic.rewards.std(unbiased=False).item(),
+        "int/norm_std": reward_norm.rms.var**0.5,
+        "feat/variance": intrinsic.feature_variance,
+        **{f"loss/{k}": losses[k] for k in ("policy", "value", "entropy", "aux", "dynamics", "total")},
+        "ppo/approx_kl": losses["approx_kl"],
+        "ppo/clipfrac": losses["clipfrac"],
+        "ppo/explained_variance": explained_variance(rollout.values, returns),
+        "ppo/adv_mean": adv_mean,
+        "ppo/return_mean": returns.mean().item(),
+        "perf/reward_s": reward_s,
+        "perf/update_s": time.perf_counter() - start - reward_s,
+    }
 
 
 def gae(

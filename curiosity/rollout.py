@@ -72,13 +72,6 @@ class Rollout:
         index = torch.maximum(t[None, :, None] + k[None, None, :], self.starts[envs][:, :, None])
         return env_ids[:, None, None] * self.frames.shape[1] + index
 
-    @staticmethod
-    def storage_bytes(num_envs: int, num_steps: int, obs_shape: tuple[int, ...]) -> int:
-        """Bytes of one rollout's buffers (frames, episode starts, actions, log-probs, values, rewards, dones)."""
-        k, h, w = obs_shape
-        per_step = 8 + 8 + 4 + 4 + 4 + 1  # starts, actions, logp, values, rewards, dones
-        return num_envs * ((num_steps + k) * h * w + num_steps * per_step + 8 + 4)
-
 
 class RolloutCollector:
     """Steps the envs with the current policy. The envs may come in lumps (the reference's nlumps):

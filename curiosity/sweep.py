@@ -13,6 +13,7 @@ import json
 import logging
 import os
 import sys
+import time
 import traceback
 from pathlib import Path
 from typing import Any
@@ -23,8 +24,9 @@ from hydra.types import RunMode
 from mlflow import MlflowClient
 from omegaconf import DictConfig, OmegaConf
 
-from curiosity.config import VOLATILE_KEYS, Config, PolicyKind, TrackingConfig, run_key
-from curiosity.tracking import PARENT_RUN_ENV, git_sha, lookup_state, prepare_experiment, tracking_uri
+from curiosity.config import Config, ConfigError, PolicyKind, TrackingConfig
+from curiosity.schema import IS_SWEEP_TAG, SWEEP_KEY_TAG, SWEEP_TAG, VOLATILE_KEYS, redact, run_key, tracking_uri
+from curiosity.tracking import PARENT_RUN_ENV, git_sha, lookup_state, prepare_experiment
 
 log = logging.getLogger(__name__)
 
@@ -48,6 +50,8 @@ def cpu_share(launcher: DictConfig, cores: int) -> int:
     target = str(launcher.get("_target_", ""))
     if "joblib" in target:  # n_jobs at once; -1 is every core, -2 all but one, ...
         n = int(launcher.get("n_jobs", -1))
+        if n == 0 or cores + 1 + n < 1:
+            raise ConfigError(f"hydra.launcher.n_jobs={n}; valid: a positive count, or -1 (every core) to -{cores}")
         return max(1, cores // max(1, cores + 1 + n if n < 0 else n))
     if "ray" in target.lower():  # Ray schedules by the task's num_cpus (1 unless set)
         return max(1, int(OmegaConf.select(launcher, "ray.remote.num_cpus") or 1))
@@ -100,13 +104,31 @@ def parent_run_id() -> str | None:
 def record_outcome(status: str, cfg: Config | None = None, error: BaseException | None = None) -> None:
     """Leave this job's outcome in its output dir, where the sweep summary looks for it."""
     hc = HydraConfig.get()
-    outcome: dict[str, Any] = {"job": hc.job.num, "overrides": list(hc.overrides.task), "status": status}
+    outcome: dict[str, Any] = {"job": hc.job.num, "overrides": [redact(o) for o in hc.overrides.task], "status": status}
     if cfg is not None:
         outcome |= {"cell": describe(cfg), "run_key": run_key(cfg)}
     if error is not None:
-        outcome["error"] = f"{type(error).__name__}: {error}"
-        outcome["traceback"] = "".join(traceback.format_exception(error))
+        outcome["error"] = redact(f"{type(error).__name__}: {error}")
+        outcome["traceback"] = redact("".join(traceback.format_exception(error)))
     Path(hc.runtime.output_dir, OUTCOME_FILE).write_text(json.dumps(outcome, indent=1))
+
+
+def scrub_hydra_files() -> None:
+    """Mask credentials in the files Hydra wrote for this job (.hydra/*.yaml, the sweep's multirun.yaml).
+
+    Hydra records every override verbatim, a `tracking.uri` with a password included.
+    """
+    hc = HydraConfig.get()
+    paths = list(Path(hc.runtime.output_dir, hc.output_subdir or ".hydra").glob("*.yaml"))
+    if is_multirun():
+        paths.append(Path(hc.sweep.dir, "multirun.yaml"))
+    for path in paths:
+        try:
+            text = path.read_text()
+            if redact(text) != text:
+                path.write_text(redact(text))
+        except OSError:  # another job of the sweep may be rewriting multirun.yaml at this moment
+            pass
 
 
 def _params(config: DictConfig) -> dict:
@@ -131,6 +153,11 @@ class SweepCallback(Callback):
     """Before the jobs: create the store once and the sweep's parent run. After: list what failed."""
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        try:
+            cpu_share(OmegaConf.select(config, "hydra.launcher") or OmegaConf.create(), available_cores())
+        except ConfigError as err:  # before any parent run or job exists
+            log.error("%s", err)
+            raise SystemExit(2) from None
         if config.get("dry_run"):
             return
         try:
@@ -144,21 +171,27 @@ class SweepCallback(Callback):
         client = MlflowClient(uri)
         key = sweep_key(config)
         name = f"{config.hydra.job.config_name}-{key}"
-        found = client.search_runs([experiment_id], f"tags.sweep_key = '{key}' and tags.is_sweep = 'true'")
+        query = f"tags.{SWEEP_KEY_TAG} = '{key}' and tags.{IS_SWEEP_TAG} = 'true'"
+        found = client.search_runs([experiment_id], query)
         if found:
-            parent = found[0].info.run_id
+            parent = min(found, key=lambda r: (r.info.start_time, r.info.run_id)).info.run_id
         else:
             tags = {
-                "is_sweep": "true",
-                "sweep": name,
-                "sweep_key": key,
-                "overrides": " ".join(config.hydra.overrides.task)[:5000],
-                "sweeper_params": json.dumps(_params(config))[:5000],
+                IS_SWEEP_TAG: "true",
+                SWEEP_TAG: name,
+                SWEEP_KEY_TAG: key,
+                "overrides": redact(" ".join(config.hydra.overrides.task))[:5000],
+                "sweeper_params": redact(json.dumps(_params(config)))[:5000],
                 "git_sha": git_sha(),
             }
             run = client.create_run(experiment_id, run_name=name, tags=tags)
-            parent = run.info.run_id
-            client.set_terminated(parent, "FINISHED")  # nothing depends on on_multirun_end, which a crash skips
+            client.set_terminated(run.info.run_id, "FINISHED")  # nothing depends on on_multirun_end, which a crash skips
+            # Two launches of one sweep at once: both created a parent; the earliest is the sweep's, the other goes.
+            time.sleep(0.5)
+            first = min(client.search_runs([experiment_id], query), key=lambda r: (r.info.start_time, r.info.run_id))
+            parent = first.info.run_id
+            if parent != run.info.run_id:
+                client.delete_run(run.info.run_id)
         os.environ[PARENT_RUN_ENV] = parent  # joblib, submitit and local Ray workers start after this and inherit it
         sweep_dir = Path(config.hydra.sweep.dir)  # and for hosts that do not inherit it (shared file system)
         sweep_dir.mkdir(parents=True, exist_ok=True)

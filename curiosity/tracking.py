@@ -11,40 +11,91 @@ from __future__ import annotations
 import contextlib
 import csv
 import fcntl
+import hashlib
 import logging
-import math
 import os
+import socket
 import subprocess
 import tempfile
+import threading
 import time
+import uuid
 from pathlib import Path
+from typing import Any, Callable
 
 import mlflow
 from mlflow import MlflowClient
 from mlflow.entities import Metric, Param, RunTag
+from mlflow.exceptions import MlflowException
 from mlflow.store.artifact.artifact_repository_registry import get_artifact_repository
 
 from curiosity.config import TrackingConfig
+from curiosity.schema import (
+    ALWAYS_LOGGED,
+    CHECKPOINT_DIR,
+    CHECKPOINT_NAME,
+    CHECKPOINT_SHA_TAG,
+    CHECKPOINT_TAG,
+    CURVE_ARTIFACT,
+    CURVE_INDEX,
+    ERROR_TAG,
+    LEASE_EXPIRES_TAG,
+    LEASE_TAG,
+    PARENT_TAG,
+    PREVIOUS_CHECKPOINT_TAG,
+    PREVIOUS_SHA_TAG,
+    RUN_KEY_TAG,
+    STOP_REASON_TAG,
+    SWEEP_TAG,
+    redact,
+    tracking_uri,
+)
 
 log = logging.getLogger(__name__)
 
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")  # no network here; it costs ~1 s per process
 os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")  # checkpoint and curve downloads
-CHECKPOINT_TAG = "checkpoint"
+# MLflow prints "View run ... at: <tracking URI>" straight to stdout, credentials and all; we log the
+# store and run id ourselves (redacted).
+os.environ.setdefault("MLFLOW_SUPPRESS_PRINTING_URL_TO_STDOUT", "true")
 PARENT_RUN_ENV = "CURIOSITY_PARENT_RUN_ID"  # set by the sweep callback: the sweep's parent run
-ALWAYS_LOGGED = "perf/sps"  # present at every step: the highest step logged is read from it
-CHECKPOINT_NAME = "checkpoint-{:07d}.pt"
-CURVE_INDEX = ("update", "step", "frames", "time_s")  # curve-row columns that index a row rather than measure
-CURVE_ARTIFACT = "curves/curve.csv"
+LEASE_CONFIRM_S = 0.5  # two launches that write the lease at once both read it back after this; one wins
+
+_record_factory = logging.getLogRecordFactory()
+
+
+def _redacting_factory(*args, **kwargs) -> logging.LogRecord:
+    """Every log record of the process (ours, Hydra's launcher lines, MLflow's) with credentials masked."""
+    record = _record_factory(*args, **kwargs)
+    message = record.getMessage()
+    if record.exc_info:  # the traceback too: an error message may quote the URI
+        message += "\n" + logging.Formatter().formatException(record.exc_info)
+    masked = redact(message)
+    if masked != message:
+        record.msg, record.args, record.exc_info, record.exc_text = masked, None, None, None
+    return record
+
+
+logging.setLogRecordFactory(_redacting_factory)
 
 
 class RunInProgress(RuntimeError):
-    """The same experiment is being trained by another live process on this machine."""
+    """The same experiment is being trained by another live process (on this machine or another)."""
 
 
-def tracking_uri(cfg: TrackingConfig) -> str:
-    uri = os.environ.get("MLFLOW_TRACKING_URI") or cfg.uri
-    return uri or f"sqlite:///{Path.cwd() / 'mlflow.db'}"
+class CheckpointError(RuntimeError):
+    """No checkpoint of the run can be used: the message says which were tried and why."""
+
+
+class Diverged(RuntimeError):
+    """A quantity that must be finite is not: the run stops FAILED at that update, its last good checkpoint kept."""
+
+
+class Preempted(BaseException):
+    """SIGTERM (a scheduler's preemption or time limit): checkpoint, mark the run resumable (KILLED), exit.
+
+    A BaseException, like KeyboardInterrupt, so that no `except Exception` on the way swallows it.
+    """
 
 
 def sqlite_path(uri: str) -> Path | None:
@@ -73,7 +124,10 @@ def _store_lock(uri: str):
 
 
 def prepare_experiment(uri: str, experiment: str) -> str:
-    """Create the store (once) and the experiment if needed; returns the experiment id."""
+    """Create the store (once) and the experiment if needed; returns the experiment id.
+
+    Parallel first launches against a fresh server race to create the experiment: the loser finds it.
+    """
     with _store_lock(uri):
         client = MlflowClient(uri)
         exp = client.get_experiment_by_name(experiment)
@@ -86,7 +140,14 @@ def prepare_experiment(uri: str, experiment: str) -> str:
             return exp.experiment_id
         db = sqlite_path(uri)
         location = (db.parent / "mlruns" / experiment).as_uri() if db else None
-        return client.create_experiment(experiment, artifact_location=location)
+        try:
+            return client.create_experiment(experiment, artifact_location=location)
+        except MlflowException as err:
+            exp = client.get_experiment_by_name(experiment)
+            if exp is None:
+                raise
+            log.debug("experiment %s was created by a parallel launch (%s)", experiment, err.error_code)
+            return exp.experiment_id
 
 
 def git_sha() -> str:
@@ -126,11 +187,141 @@ def lookup_state(uri: str, experiment: str, run_key: str) -> str:
     return "new" if exp is None else find_run(client, exp.experiment_id, run_key)[0]
 
 
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+class Lease:
+    """Which process trains a run, on any store: a tag that a heartbeat thread renews.
+
+    A holder that has not renewed for `seconds` counts as dead (a killed job, a lost node), and so
+    does one on this host whose process is gone, so a requeued or re-launched job resumes at once.
+    MLflow has no compare-and-set, so a new holder writes the tag, waits LEASE_CONFIRM_S and reads
+    it back: of launches that write at once, the last writer wins and the others step back. The
+    heartbeat also checks the tag, and `lost` tells the trainer if another process took it over.
+    On SQLite (one machine by design) the file lock already excludes a second trainer and a dead
+    holder is recognised by its pid, so there is no heartbeat: no second writer thread on the file.
+    """
+
+    def __init__(self, client: MlflowClient, run_id: str, seconds: float, heartbeat: bool = True):
+        self.client, self.run_id, self.seconds, self.heartbeat = client, run_id, seconds, heartbeat
+        self.holder = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
+        self.lost: str | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def tags(self) -> dict[str, str]:
+        return {LEASE_TAG: self.holder, LEASE_EXPIRES_TAG: f"{time.time() + self.seconds:.3f}"}
+
+    def check_free(self, tags: dict[str, str]) -> None:
+        holder = tags.get(LEASE_TAG)
+        if not holder or holder == self.holder or time.time() > float(tags.get(LEASE_EXPIRES_TAG) or 0):
+            return
+        host, _, rest = holder.partition(":")
+        if host == socket.gethostname() and not _pid_alive(int(rest.partition(":")[0] or 0)):
+            return  # its process on this host is gone
+        raise RunInProgress(
+            f"run {self.run_id} is being trained by {holder} (lease renewed until "
+            f"{time.strftime('%H:%M:%S', time.localtime(float(tags[LEASE_EXPIRES_TAG])))}); "
+            f"if that process is dead, re-launch after then"
+        )
+
+    def acquire(self) -> None:
+        self.check_free(self.client.get_run(self.run_id).data.tags)
+        self.client.log_batch(self.run_id, tags=[RunTag(k, v) for k, v in self.tags().items()])
+        self.confirm()
+
+    def confirm(self, wait: bool = True) -> None:
+        if wait:
+            time.sleep(LEASE_CONFIRM_S)
+        holder = self.client.get_run(self.run_id).data.tags.get(LEASE_TAG)
+        if holder != self.holder:
+            raise RunInProgress(f"run {self.run_id} was taken by {holder}, launched at the same moment")
+        if self.heartbeat:
+            self._thread = threading.Thread(target=self._heartbeat, name="curiosity-lease", daemon=True)
+            self._thread.start()
+
+    def _heartbeat(self) -> None:
+        while not self._stop.wait(self.seconds / 4):
+            try:
+                holder = self.client.get_run(self.run_id).data.tags.get(LEASE_TAG)
+                if holder != self.holder:
+                    self.lost = f"run {self.run_id} was taken over by {holder}"
+                    return
+                self.client.log_batch(self.run_id, tags=[RunTag(LEASE_EXPIRES_TAG, self.tags()[LEASE_EXPIRES_TAG])])
+            except Exception as err:  # an outage: the trainer decides what to do about it
+                log.warning("could not renew the lease of run %s: %s", self.run_id, err)
+
+    def release(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=10)
+        if self.lost is None:
+            with contextlib.suppress(Exception):
+                if self.client.get_run(self.run_id).data.tags.get(LEASE_TAG) == self.holder:
+                    self.client.delete_tag(self.run_id, LEASE_TAG)
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def load_checkpoint(
+    client: MlflowClient, uri: str, run_id: str, load_fn: Callable[[Path], dict], expect: dict | None = None
+) -> dict | None:
+    """A run's newest usable checkpoint (None if it never saved one).
+
+    The newest is checked against its recorded sha256 and, with `expect`, against the run it must
+    belong to ({'run_key': ..., 'run_id': ...}); if it fails, the previous one is tried. If none is
+    usable, CheckpointError says which were tried and why.
+    """
+    tags = client.get_run(run_id).data.tags
+    candidates = [(tags.get(CHECKPOINT_TAG), tags.get(CHECKPOINT_SHA_TAG))]
+    candidates.append((tags.get(PREVIOUS_CHECKPOINT_TAG), tags.get(PREVIOUS_SHA_TAG)))
+    problems = []
+    for path, sha in candidates:
+        if not path:
+            continue
+        try:
+            with tempfile.TemporaryDirectory() as tmp:
+                local = Path(mlflow.artifacts.download_artifacts(
+                    run_id=run_id, artifact_path=path, dst_path=tmp, tracking_uri=uri))  # fmt: skip
+                if sha and _sha256(local) != sha:
+                    raise CheckpointError("its content does not match the sha256 recorded when it was saved")
+                state = load_fn(local)
+            for key, value in (expect or {}).items():
+                if state.get(key) != value:
+                    raise CheckpointError(f"it belongs to {key} {state.get(key)}, not {value}")
+            if problems:
+                log.warning("resuming from the previous checkpoint %s instead", path)
+            return state
+        except Exception as err:
+            reason = f"{type(err).__name__}: {str(err).splitlines()[0][:200] if str(err) else ''}"
+            problems.append(f"{path}: {reason}")
+            log.error("checkpoint %s of run %s is unusable (%s)", path, run_id, reason)
+    if problems:
+        raise CheckpointError(
+            f"no usable checkpoint for run {run_id} ({'; '.join(problems)}); to train it from scratch, "
+            f"delete the run (mlflow runs delete --run-id {run_id})"
+        )
+    return None
+
+
 class Tracker:
     """The MLflow run of one experiment identity: new, resumable (never FINISHED), or finished.
 
-    Use as a context manager: on exit it marks the run FAILED (exception) or KILLED (Ctrl-C)
-    unless finish() was called.
+    Use as a context manager: it holds the run's lease while open, and on exit it marks the run
+    FAILED (an error) or KILLED (a signal, Ctrl-C: resumable, with the reason) unless finish() was called.
     """
 
     def __init__(
@@ -141,25 +332,52 @@ class Tracker:
         self.experiment_id = prepare_experiment(self.uri, cfg.experiment)
         self.client = MlflowClient(self.uri)
         self._exit_stack = contextlib.ExitStack()
+        self.lease: Lease | None = None
         db = sqlite_path(self.uri)
         if db is not None:
-            # One trainer per experiment identity; the kernel drops the lock if the process dies.
+            # One trainer per experiment identity on this machine; the kernel drops the lock if the process dies.
             lock = db.parent / "mlruns" / ".locks" / f"{run_key}.lock"
             if not self._exit_stack.enter_context(_flock(lock, blocking=False)):
                 self._exit_stack.close()
                 raise RunInProgress(f"run_key {run_key} is being trained by another process on this machine")
-        self.state, run = find_run(self.client, self.experiment_id, run_key)
+        try:
+            self._open(cfg, run_name, tags, parent_run_id)
+        except BaseException:
+            self._exit_stack.close()
+            raise
+
+    def _open(self, cfg: TrackingConfig, run_name: str, tags: dict[str, str], parent_run_id: str | None) -> None:
+        self.state, run = find_run(self.client, self.experiment_id, self.run_key)
+        heartbeat = sqlite_path(self.uri) is None
         if self.state == "resumable":
+            self.lease = Lease(self.client, run.info.run_id, cfg.lease_seconds, heartbeat)
+            self.lease.acquire()
             self.client.update_run(run.info.run_id, status="RUNNING")
         elif self.state == "new":
-            tags = {**tags, "run_key": run_key}
+            tags = {**tags, RUN_KEY_TAG: self.run_key}
             if parent_run_id:
-                tags["mlflow.parentRunId"] = parent_run_id
-                tags["sweep"] = self.client.get_run(parent_run_id).data.tags.get("sweep", "")
-            run = self.client.create_run(self.experiment_id, run_name=run_name, tags=tags)
+                tags[PARENT_TAG] = parent_run_id
+                tags[SWEEP_TAG] = self.client.get_run(parent_run_id).data.tags.get(SWEEP_TAG, "")
+            lease = Lease(self.client, "", cfg.lease_seconds, heartbeat)
+            run = self.client.create_run(self.experiment_id, run_name=run_name, tags={**tags, **lease.tags()})
+            lease.run_id = run.info.run_id
+            self.lease = lease
+            self._first_of_its_key(run)
+            lease.confirm(wait=False)  # _first_of_its_key waited
+        if self.lease is not None:
+            self._exit_stack.callback(self.lease.release)
         self.run_id = run.info.run_id
         self.run = run
         self._done = self.state == "finished"
+
+    def _first_of_its_key(self, run) -> None:
+        """Launches that created a run for the same new run_key at once: the earliest run wins."""
+        time.sleep(LEASE_CONFIRM_S)
+        runs = self.client.search_runs([self.experiment_id], f"tags.{RUN_KEY_TAG} = '{self.run_key}'", max_results=50)
+        first = min(runs, key=lambda r: (r.info.start_time, r.info.run_id))
+        if first.info.run_id != run.info.run_id:
+            self.client.delete_run(run.info.run_id)
+            raise RunInProgress(f"run_key {self.run_key} was created at the same moment by another launch ({first.info.run_id})")
 
     def __enter__(self):
         return self
@@ -167,15 +385,20 @@ class Tracker:
     def __exit__(self, exc_type, exc, tb):
         try:
             if not self._done:
-                status = "KILLED" if exc_type is KeyboardInterrupt else "FAILED"
+                interrupted = exc_type is not None and not issubclass(exc_type, Exception)
                 if exc is not None:
-                    self.client.set_tag(self.run_id, "error", f"{exc_type.__name__}: {exc}"[:5000])
-                self.client.set_terminated(self.run_id, status)
+                    reason = redact(f"{exc_type.__name__}: {exc}")[:5000]
+                    self.set_tags({STOP_REASON_TAG if interrupted else ERROR_TAG: reason})
+                self.client.set_terminated(self.run_id, "KILLED" if interrupted or exc is None else "FAILED")
         finally:
             self._exit_stack.close()
         return False
 
     def finish(self) -> None:
+        tags = self.client.get_run(self.run_id).data.tags
+        for stale in (ERROR_TAG, STOP_REASON_TAG):  # from earlier attempts of this run
+            if stale in tags:
+                self.client.delete_tag(self.run_id, stale)
         self.client.set_terminated(self.run_id, "FINISHED")
         self._done = True
 
@@ -184,7 +407,7 @@ class Tracker:
     def log_params(self, params: dict) -> None:
         """Log params not yet on the run (params are immutable, and a resumed run already has them)."""
         existing = self.client.get_run(self.run_id).data.params
-        items = [Param(k, str(v)[:6000]) for k, v in params.items() if k not in existing]
+        items = [Param(k, redact(str(v))[:6000]) for k, v in params.items() if k not in existing]
         for i in range(0, len(items), 100):
             self.client.log_batch(self.run_id, params=items[i : i + 100])
 
@@ -193,13 +416,13 @@ class Tracker:
         self.client.log_batch(self.run_id, tags=items)
 
     def log_rows(self, rows: list[dict]) -> None:
-        """Each row: {'step': agent steps, metric: value, ...}; NaN values are left out."""
+        """Each row: {'step': agent steps, metric: value, ...}; NaN is logged as NaN, never dropped."""
         now = int(time.time() * 1000)
         metrics = [
             Metric(key, float(value), now, int(row["step"]))
             for row in rows
             for key, value in row.items()
-            if key not in CURVE_INDEX and not math.isnan(float(value))
+            if key not in CURVE_INDEX
         ]
         for i in range(0, len(metrics), 1000):
             self.client.log_batch(self.run_id, metrics=metrics[i : i + 1000])
@@ -224,32 +447,34 @@ class Tracker:
     def log_artifact(self, local_path: str | Path, artifact_path: str | None = None) -> None:
         self.client.log_artifact(self.run_id, str(local_path), artifact_path)
 
-    def save_checkpoint(self, save_fn, update: int) -> None:
-        """Upload a new checkpoint file, then point the tag at it, then drop the previous file.
+    def save_checkpoint(self, save_fn: Callable[[Path], Any], update: int) -> None:
+        """Upload a new checkpoint, verify the upload, point the tags at it, then drop the one before the previous.
 
-        The tag only ever names a complete upload, so a kill at any moment leaves a loadable checkpoint.
+        The newest and the previous checkpoint are always complete uploads with recorded hashes, so a
+        crash at any moment, or a checkpoint damaged later, still leaves one to resume from.
         """
-        previous = self.client.get_run(self.run_id).data.tags.get(CHECKPOINT_TAG)
-        name = CHECKPOINT_NAME.format(update)
+        tags = self.client.get_run(self.run_id).data.tags
+        name = f"{CHECKPOINT_DIR}/{CHECKPOINT_NAME.format(update)}"
         with tempfile.TemporaryDirectory() as tmp:
-            path = Path(tmp) / name
+            path = Path(tmp) / Path(name).name
             save_fn(path)
-            self.log_artifact(path, "checkpoints")
-        self.client.set_tag(self.run_id, CHECKPOINT_TAG, f"checkpoints/{name}")
-        if previous and previous != f"checkpoints/{name}":
+            sha, size = _sha256(path), path.stat().st_size
+            self.log_artifact(path, CHECKPOINT_DIR)
+        uploaded = {a.path: a.file_size for a in self.client.list_artifacts(self.run_id, CHECKPOINT_DIR)}
+        if uploaded.get(name) != size:
+            raise CheckpointError(f"checkpoint {name} was uploaded incompletely ({uploaded.get(name)} of {size} bytes)")
+        latest = tags.get(CHECKPOINT_TAG)
+        new_tags = {CHECKPOINT_TAG: name, CHECKPOINT_SHA_TAG: sha}
+        if latest and latest != name:
+            new_tags |= {PREVIOUS_CHECKPOINT_TAG: latest, PREVIOUS_SHA_TAG: tags.get(CHECKPOINT_SHA_TAG, "")}
+        self.set_tags(new_tags)
+        for stale in sorted(p for p in uploaded if p not in (name, latest)):  # older ones, and orphaned uploads
             try:
-                get_artifact_repository(self.run.info.artifact_uri).delete_artifacts(previous)
+                get_artifact_repository(self.run.info.artifact_uri, tracking_uri=self.uri).delete_artifacts(stale)
             except Exception as err:  # some artifact stores cannot delete; the old file just stays
-                log.warning("could not delete old checkpoint %s: %s", previous, err)
+                log.warning("could not delete old checkpoint %s: %s", stale, err)
 
-    def checkpoint_path(self, dst: str | Path) -> Path | None:
-        """Download this run's latest checkpoint into `dst`; None if it has none yet."""
-        return self.checkpoint_of(self.client, self.uri, self.run_id, dst)
-
-    @staticmethod
-    def checkpoint_of(client: MlflowClient, uri: str, run_id: str, dst: str | Path) -> Path | None:
-        """Download any run's latest checkpoint into `dst`; None if it has none."""
-        tag = client.get_run(run_id).data.tags.get(CHECKPOINT_TAG)
-        if not tag:
-            return None
-        return Path(mlflow.artifacts.download_artifacts(run_id=run_id, artifact_path=tag, dst_path=str(dst), tracking_uri=uri))
+    def load_checkpoint(self, load_fn: Callable[[Path], dict]) -> dict | None:
+        """This run's newest usable checkpoint, refusing one that belongs to another run."""
+        expect = {"run_key": self.run_key, "run_id": self.run_id}
+        return load_checkpoint(self.client, self.uri, self.run_id, load_fn, expect)

@@ -17,7 +17,8 @@ from analysis import figures, stats, tables
 from analysis.__main__ import main as analysis_main
 from analysis.load import load_study
 from analysis.report import build, log_to_parents
-from curiosity.config import TrackingConfig, flatten, run_key, to_plain, validate
+from curiosity.config import TrackingConfig, flatten, to_plain, validate
+from curiosity.schema import run_key
 from curiosity.sweep import SweepCallback
 from curiosity.tracking import PARENT_RUN_ENV, Tracker
 from tests.conftest import CONF, cli

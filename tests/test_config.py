@@ -1,12 +1,14 @@
 """Every config option composes; bad input fails before training with the bad value and the valid choices."""
 
+import dataclasses
 import itertools
 
 import pytest
 from hydra.errors import ConfigCompositionException
 from omegaconf.errors import ValidationError
 
-from curiosity.config import Config, ConfigError, Feat, run_key, validate
+from curiosity.config import AgentConfig, Config, ConfigError, Feat, validate
+from curiosity.schema import run_key
 from tests.conftest import CONF, cli
 
 ENVS = sorted(p.stem for p in (CONF / "env").glob("*.yaml"))
@@ -117,6 +119,37 @@ def test_run_key_ignores_volatile_keys_only(compose_cfg):
     assert base != run_key(validate(compose_cfg(["scale=smoke", "seed=1"])))
     assert base != run_key(validate(compose_cfg(["scale=smoke", "feat=idf"])))
     assert base != run_key(validate(compose_cfg(["scale=smoke", "env.game=Pong"])))
+
+
+# Keys of runs made before the run-key rule froze its key set (v0.1). If one changes, every finished
+# run of an existing study would be trained again: register a new key's default instead (schema.py).
+PINNED_RUN_KEYS = {
+    ("scale=smoke",): "4cf1737292ec65f9",
+    ("env=mario", "feat=idf"): "2457ef80ddd891c6",
+    ("agent=random", "env.game=Seaquest", "scale=laptop"): "0ed085dc731792da",
+    ("env=pong2p", "feat=vae", "precision=bf16"): "0ddd8621a2b7b5c3",
+}
+
+
+@pytest.mark.parametrize("overrides,key", PINNED_RUN_KEYS.items())
+def test_run_keys_of_earlier_runs_never_change(compose_cfg, overrides, key):
+    assert run_key(validate(compose_cfg(list(overrides)))) == key
+
+
+def test_a_new_key_at_its_default_keeps_every_run_key(compose_cfg):
+    """An option added later (here: a new PPO knob) re-keys a run only when it is set to a non-default value."""
+
+    @dataclasses.dataclass
+    class NewerAgentConfig(AgentConfig):
+        target_kl: float = 0.0  # an option a later version might add
+
+    cfg = validate(compose_cfg(["scale=smoke"]))
+    newer = dataclasses.replace(cfg, agent=NewerAgentConfig(**dataclasses.asdict(cfg.agent)))
+    assert run_key(newer) == PINNED_RUN_KEYS[("scale=smoke",)]
+    changed = dataclasses.replace(newer, agent=dataclasses.replace(newer.agent, target_kl=0.02))
+    assert run_key(changed) != run_key(newer)
+    # A key of the frozen set is hashed even at its default: the same rule as before, for old runs.
+    assert run_key(dataclasses.replace(cfg, seed=1)) != run_key(cfg)
 
 
 def test_cli_reports_config_errors_cleanly(tmp_path, store):

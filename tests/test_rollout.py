@@ -6,7 +6,7 @@ import numpy as np
 import torch
 
 from curiosity.agent import RandomAgent
-from curiosity.config import AtariConfig
+from curiosity.config import AtariConfig, rollout_bytes
 from curiosity.envs import make_vec_env
 from curiosity.envs.vector import VecEnv
 from curiosity.envs.wrappers import FrameStack, ProcessFrame84
@@ -77,13 +77,16 @@ def test_each_frame_is_stored_once():
     venv = VecEnv(functools.partial(stacked_counting_env), seeds=[0, 1], num_workers=0)
     _, first, _ = collect_twice(venv, steps=12)
     assert first.frames.shape == (2, 12 + 4, 84, 84) and first.frames.dtype == torch.uint8
-    assert Rollout.storage_bytes(2, 12, (4, 84, 84)) >= first.frames.numel()
+    buffers = [first.frames, first.starts, first.actions, first.logp, first.values, first.last_values,
+               first.ext_rewards, first.dones]  # fmt: skip
+    # The memory check in config validation counts exactly these buffers.
+    assert sum(b.numel() * b.element_size() for b in buffers) == rollout_bytes(2, 12, (4, 84, 84))
     venv.close()
 
 
 def test_2048_envs_storage_is_within_1_2x_of_the_unique_frames():
     frames = 2048 * 128 * 84 * 84
-    ratio = Rollout.storage_bytes(2048, 128, (4, 84, 84)) / frames
+    ratio = rollout_bytes(2048, 128, (4, 84, 84)) / frames
     assert ratio <= 1.2, ratio
 
 

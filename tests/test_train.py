@@ -56,7 +56,9 @@ def test_each_feat_trains_into_mlflow(tmp_path, store, feat):
     assert run.data.params["feat.kind"] == feat and run.data.params["scale.num_envs"] == "8"
     artifacts = {a.path for a in client.list_artifacts(run.info.run_id)}
     assert {"config.yaml", "curves", "checkpoints"} <= artifacts
-    assert [a.path for a in client.list_artifacts(run.info.run_id, "checkpoints")] == [run.data.tags["checkpoint"]]
+    # The newest checkpoint and the one before it (the fallback); older ones are deleted.
+    kept = [run.data.tags["checkpoint_previous"], run.data.tags["checkpoint"]]
+    assert [a.path for a in client.list_artifacts(run.info.run_id, "checkpoints")] == kept
     curve = client.download_artifacts(run.info.run_id, "curves/curve.csv", str(tmp_path))
     lines = open(curve).read().splitlines()
     assert lines[0].startswith("update,step,frames,time_s") and len(lines) == 3
@@ -122,7 +124,7 @@ def test_kill_9_then_rerun_resumes_with_continuous_metric_steps(tmp_path, store)
     for key in ("perf/sps", "int/reward_mean", "loss/total"):
         steps = [m.step for m in client.get_metric_history(run.info.run_id, key)]
         assert sorted(steps) == [128 * k for k in range(1, 13)], key  # none missing, none twice
-    assert len(client.list_artifacts(run.info.run_id, "checkpoints")) == 1
+    assert len(client.list_artifacts(run.info.run_id, "checkpoints")) == 2  # the newest and its fallback
 
     again = cli(args, cwd=tmp_path)
     assert again.returncode == 0 and "already finished" in again.stderr + again.stdout

@@ -3,3 +3,6 @@
 # so `mlflow ui` started in the same directory shows every run.
 uri: null
 experiment: curiosity
+# A trainer renews its lease on the run every lease_seconds / 4; one silent for lease_seconds counts
+# as dead, and a re-launched or requeued job takes the run over (README, "Checkpoints and resume").
+lease_seconds: 120.0

@@ -3,3 +3,6 @@
 # proxied artifacts (README, "Scaling out"); point tracking.uri at it. $MLFLOW_TRACKING_URI still wins.
 uri: http://127.0.0.1:5000
 experiment: curiosity
+# A trainer renews its lease on the run every lease_seconds / 4; one silent for lease_seconds counts
+# as dead, and a re-launched or requeued job takes the run over (README, "Checkpoints and resume").
+lease_seconds: 120.0

@@ -68,7 +68,10 @@ class EnvGroup:
 
 
 def _worker(conn, env_fn, seeds, shm_name, shape, lo, hi) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process handles Ctrl-C and closes us
+    # The main process handles Ctrl-C and preemption (a scheduler signals the whole process group):
+    # it checkpoints, then closes us. If it dies outright, recv() raises EOFError and we exit.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     shm = SharedMemory(name=shm_name)
     try:
         obs = np.ndarray(shape, np.uint8, buffer=shm.buf)[lo:hi]
@@ -191,7 +194,7 @@ class VecEnv:
         for proc in self._procs:
             proc.join(timeout=5)
             if proc.is_alive():
-                proc.terminate()
+                proc.kill()  # it ignores SIGTERM
         self._procs, self._conns, self._group = [], [], None
         if self._shm is not None:
             del self.obs

@@ -1,0 +1,120 @@
+"""Everything a run carries from one update to the next, built fresh or restored from a checkpoint.
+
+A checkpoint is exactly `TrainingState.state_dict()` plus the run's identity (run_key, run id), so
+what is saved, what is restored and what a preempted run falls back to cannot drift apart.
+"""
+
+from __future__ import annotations
+
+import copy
+import random
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from curiosity.agent import Agent, RandomAgent
+from curiosity.config import Config, ConfigError, PolicyKind, Precision
+from curiosity.envs import env_fn, random_agent_obs_stats
+from curiosity.episodes import EpisodeStats
+from curiosity.reward import RewardNormalizer
+
+CHECKPOINT_VERSION = 1
+
+
+def seed_everything(seed: int) -> np.random.Generator:
+    random.seed(seed)
+    torch.manual_seed(seed)
+    return np.random.default_rng(seed)
+
+
+def rng_state(rng: np.random.Generator) -> dict:
+    state = {"python": random.getstate(), "torch": torch.get_rng_state(), "numpy": rng.bit_generator.state}
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def restore_rng(state: dict, rng: np.random.Generator) -> None:
+    random.setstate(state["python"])
+    torch.set_rng_state(state["torch"])
+    rng.bit_generator.state = state["numpy"]
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+@dataclass
+class TrainingState:
+    agent: Agent | RandomAgent
+    optimizer: torch.optim.Optimizer | None  # None for the random agent, which learns nothing
+    reward_norm: RewardNormalizer | None
+    rng: np.random.Generator
+    episodes: EpisodeStats = field(default_factory=EpisodeStats)
+    update: int = 0  # updates completed
+    curve: list[dict] = field(default_factory=list)  # one row of metrics per completed update
+    elapsed_s: float = 0.0  # training time, summed over every attempt of the run
+
+    @property
+    def learning(self) -> bool:
+        return self.optimizer is not None
+
+    def state_dict(self) -> dict:
+        state = {
+            "version": CHECKPOINT_VERSION,
+            "update": self.update,
+            "elapsed_s": self.elapsed_s,
+            "episodes": self.episodes.state_dict(),
+            "rng": rng_state(self.rng),
+            "curve": self.curve,
+        }
+        if self.learning:
+            state |= {
+                "agent": self.agent.state_dict(),
+                "optimizer": self.optimizer.state_dict(),
+                "reward_norm": self.reward_norm.state_dict(),
+            }
+        return state
+
+    def snapshot(self) -> dict:
+        """A copy of state_dict() that later updates do not touch: what a run interrupted mid-update saves."""
+        return copy.deepcopy(self.state_dict())
+
+    def load_state_dict(self, state: dict, device: torch.device) -> None:
+        if self.learning:
+            self.agent.load_state_dict(state["agent"])
+            self.optimizer.load_state_dict(state["optimizer"])
+            self.reward_norm.load_state_dict(state["reward_norm"], device)
+        self.episodes.load_state_dict(state["episodes"])
+        restore_rng(state["rng"], self.rng)
+        self.update, self.elapsed_s, self.curve = state["update"], state["elapsed_s"], list(state["curve"])
+
+
+def build_state(
+    cfg: Config, obs_shape: tuple, num_actions: int, device: torch.device, obs_stats: bool,
+    init: tuple[dict, str] | None = None,
+) -> TrainingState:  # fmt: skip
+    """A fresh state for `cfg`: seeded RNGs, networks (from `init`'s weights, if given), optimiser, normalisers.
+
+    `obs_stats=False` skips the random agent's observation statistics (a checkpoint will replace them;
+    so do `init`'s weights, which carry their own).
+    """
+    rng = seed_everything(cfg.seed)
+    if cfg.agent.policy != PolicyKind.ppo:
+        return TrainingState(RandomAgent(num_actions), None, None, rng)
+    ob_mean, ob_std = np.zeros(obs_shape, np.float32), 1.0
+    if obs_stats and init is None:
+        ob_mean, ob_std = random_agent_obs_stats(env_fn(cfg.env), cfg.scale.obs_norm_steps, cfg.seed)
+        if not (np.isfinite(ob_std) and ob_std > 0):
+            raise ConfigError(
+                f"the random agent's observations over scale.obs_norm_steps={cfg.scale.obs_norm_steps} steps have "
+                f"std {ob_std}: normalised observations would be infinite; raise scale.obs_norm_steps"
+            )
+    agent = Agent(obs_shape, num_actions, cfg.feat, ob_mean, ob_std, cfg.precision == Precision.bf16).to(device)
+    if init is not None:
+        try:
+            agent.load_state_dict(init[0])
+        except RuntimeError as err:
+            raise ConfigError(f"init_from={cfg.init_from!r}: its networks do not fit this run's ({err})") from None
+    trainable = [p for p in agent.parameters() if p.requires_grad]
+    optimizer = torch.optim.Adam(trainable, lr=cfg.agent.lr)  # TF defaults: betas (0.9, 0.999), eps 1e-8
+    return TrainingState(agent, optimizer, RewardNormalizer(cfg.agent.gamma), rng)

@@ -1,0 +1,314 @@
+"""Faults a cluster produces, each injected for real: a NaN, a crashed env, a damaged checkpoint,
+SIGTERM and SIGINT, a second trainer, a password in the tracking URI, and input that cannot train."""
+
+from __future__ import annotations
+
+import dataclasses
+import glob
+import logging
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from mlflow import MlflowClient
+
+from curiosity.config import ConfigError, validate
+from curiosity.envs import FAMILIES
+from curiosity.schema import (
+    CHECKPOINT_SHA_TAG,
+    CHECKPOINT_TAG,
+    ERROR_TAG,
+    LEASE_EXPIRES_TAG,
+    LEASE_TAG,
+    PREVIOUS_CHECKPOINT_TAG,
+    STOP_REASON_TAG,
+)
+from curiosity.tracking import CheckpointError, Diverged, Lease, RunInProgress, load_checkpoint
+from curiosity.trainer import train
+from tests.conftest import ROOT, cli
+from tests.fault_envs import FaultyAtariConfig
+from tests.services import mlflow_server, postgres
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture
+def faulty(monkeypatch, compose_cfg):
+    """faulty(**env_fields, overrides=[...]) -> a smoke config on the fault-injecting Atari family."""
+    monkeypatch.setitem(FAMILIES, "faulty_atari", "tests.fault_envs")
+
+    def make(overrides=(), **fields):
+        cfg = validate(compose_cfg(["scale=smoke", "env_workers=0", "threads=1", "env.game=Pong", *overrides]))
+        return dataclasses.replace(cfg, env=FaultyAtariConfig(game="Pong", **fields))
+
+    return make
+
+
+def only_run(store, experiment="curiosity"):
+    client = MlflowClient(store)
+    exp = client.get_experiment_by_name(experiment)
+    runs = client.search_runs([exp.experiment_id]) if exp else []
+    assert len(runs) == 1, runs
+    return client, runs[0]
+
+
+def steps_of(client, run_id, key="perf/sps"):
+    return [m.step for m in client.get_metric_history(run_id, key)]
+
+
+def update_of(tag: str) -> int:
+    return int(re.search(r"checkpoint-(\d+)\.pt", tag).group(1))
+
+
+def artifact_file(run, tag: str) -> Path:
+    return Path(run.info.artifact_uri.removeprefix("file://")) / tag
+
+
+# -- divergence ------------------------------------------------------------------------------------
+
+
+def test_a_nan_reward_stops_the_run_failed_at_that_update_with_the_last_good_checkpoint(faulty, store):
+    # 8 envs x 16 steps an update: the reward turns NaN on each env's 41st step, inside update 3.
+    cfg = faulty(["agent=ext_int", "scale.total_steps=768", "scale.obs_norm_steps=30", "checkpoint_minutes=60"],
+                 nan_after=40)
+    with pytest.raises(Diverged, match=r"diverged at update 3: int/reward_mean=nan|diverged at update 3: .*loss/"):
+        train(cfg)
+    client, run = only_run(store)
+    assert run.info.status == "FAILED"
+    assert "diverged at update 3" in run.data.tags[ERROR_TAG] and "nan" in run.data.tags[ERROR_TAG]
+    # The only checkpoint is the one saved on the way out: update 2, the last good one.
+    assert update_of(run.data.tags[CHECKPOINT_TAG]) == 2
+    assert steps_of(client, run.info.run_id) == [128, 256]
+    state = torch.load(artifact_file(run, run.data.tags[CHECKPOINT_TAG]), weights_only=True)
+    assert all(torch.isfinite(v).all() for v in state["agent"].values() if v.is_floating_point())
+
+
+def test_nan_metrics_are_logged_as_nan(tmp_path, store):
+    from curiosity.config import TrackingConfig
+    from curiosity.tracking import Tracker
+
+    with Tracker(TrackingConfig(), "k" * 16, "nan", {}) as tracker:
+        tracker.log_rows([{"step": 1, "ppo/explained_variance": float("nan"), "perf/sps": 1.0}])
+        tracker.finish()
+    client, run = only_run(store)
+    [metric] = client.get_metric_history(run.info.run_id, "ppo/explained_variance")
+    assert metric.step == 1 and metric.value != metric.value  # NaN
+
+
+@pytest.mark.parametrize(
+    "override,match",
+    [
+        ("agent.int_coeff=nan", r"agent.int_coeff=nan must be a finite number"),
+        ("agent.lr=0", r"agent.lr=0.0 must be in \(0, inf\]"),
+        ("feat.dim=0", r"feat.dim=0 must be a positive integer"),
+        ("scale.obs_norm_steps=0", r"scale.obs_norm_steps=0 must be >= 1"),
+        ("seed=-1", r"seed=-1 must be >= 0"),
+        ("threads=-1", r"threads=-1; valid: 0"),
+        ("env_workers=-2", r"env_workers=-2; valid: -1"),
+        ("device=cuda:99", r"device=cuda:99 but this machine has \d+ CUDA device\(s\); valid: auto, cpu"),
+        ("device=tpu", r"device='tpu'; valid: auto, cpu, cuda"),
+        ("tracking.uri=ftp://host/store", r"tracking.uri has an unknown scheme 'ftp'; valid: sqlite://, http://"),
+        ("init_from=/nowhere/ckpt.pt", r"init_from='/nowhere/ckpt.pt': no such checkpoint file"),
+        ("scale.num_envs=4000000 scale.total_steps=64000000",
+         r"scale.num_envs=4000000 x scale.num_steps=16 needs at least \d+\.\d GiB"),
+    ],
+)
+def test_input_that_cannot_train_fails_in_validation(compose_cfg, override, match):
+    with pytest.raises(ConfigError, match=match):
+        validate(compose_cfg(["scale=smoke", *override.split()]))
+
+
+def test_bad_input_leaves_nothing_in_the_store(tmp_path, store, compose_cfg):
+    out = cli(["scale=smoke", "agent.int_coeff=nan"], cwd=tmp_path)
+    assert out.returncode == 2 and "agent.int_coeff=nan must be a finite number" in out.stdout + out.stderr
+    assert "Traceback" not in out.stdout + out.stderr
+    # A run id that is not in the store: refused before the run would be created.
+    with pytest.raises(ConfigError, match="no such run in the store"):
+        train(validate(compose_cfg(["scale=smoke", "env_workers=0", "init_from=" + "ab" * 16])))
+    sweep = cli(["-m", "scale=smoke", "seed=0,1", "hydra.launcher.n_jobs=0"], cwd=tmp_path)
+    assert sweep.returncode != 0 and "hydra.launcher.n_jobs=0; valid: a positive count" in sweep.stdout + sweep.stderr
+    client = MlflowClient(store)
+    exp = client.get_experiment_by_name("curiosity")
+    assert exp is None or client.search_runs([exp.experiment_id]) == []
+
+
+# -- crashes and damaged checkpoints -----------------------------------------------------------------
+
+
+def crashed_run(faulty, tmp_path, checkpoint_minutes, seed=0):
+    """A run whose env crashes in update 3 (8 envs x 16 steps); returns (its config, the crash switch)."""
+    switch = tmp_path / f"crash-{seed}"
+    switch.touch()
+    # obs_norm_steps below crash_after: the observation statistics' env (stepped before the run exists) survives.
+    cfg = faulty(["scale.total_steps=640", "scale.obs_norm_steps=30", f"checkpoint_minutes={checkpoint_minutes}",
+                  f"seed={seed}"],
+                 crash_after=40, crash_file=str(switch))  # fmt: skip
+    with pytest.raises(RuntimeError, match="injected env crash"):
+        train(cfg)
+    return cfg, switch
+
+
+def test_a_crash_saves_the_last_update_and_a_later_finish_clears_the_error(faulty, store, tmp_path):
+    cfg, switch = crashed_run(faulty, tmp_path, checkpoint_minutes=60)
+    client, run = only_run(store)
+    assert run.info.status == "FAILED" and "injected env crash" in run.data.tags[ERROR_TAG]
+    assert update_of(run.data.tags[CHECKPOINT_TAG]) == 2  # saved on the way out, not by the 60-minute timer
+    switch.unlink()
+    assert train(cfg) == "finished"
+    client, after = only_run(store)
+    assert after.info.run_id == run.info.run_id and after.info.status == "FINISHED"
+    assert ERROR_TAG not in after.data.tags and STOP_REASON_TAG not in after.data.tags
+    assert steps_of(client, run.info.run_id) == [128 * k for k in range(1, 6)]
+
+
+def test_a_damaged_latest_checkpoint_falls_back_to_the_previous_one(faulty, store, tmp_path, caplog):
+    caplog.set_level(logging.INFO)
+    cfg, switch = crashed_run(faulty, tmp_path, checkpoint_minutes=0)
+    client, run = only_run(store)
+    latest, previous = run.data.tags[CHECKPOINT_TAG], run.data.tags[PREVIOUS_CHECKPOINT_TAG]
+    assert (update_of(latest), update_of(previous)) == (2, 1)
+    assert sorted(a.path for a in client.list_artifacts(run.info.run_id, "checkpoints")) == [previous, latest]
+    path = artifact_file(run, latest)
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])  # a crash mid-write, or a bad disk
+    switch.unlink()
+    assert train(cfg) == "finished"
+    assert re.search(r"checkpoint checkpoints/checkpoint-0000002.pt of run \w+ is unusable \(.*sha256", caplog.text)
+    assert "resumed from update 1" in caplog.text
+    _, after = only_run(store)
+    assert after.info.status == "FINISHED" and update_of(after.data.tags[CHECKPOINT_TAG]) == 5
+
+
+def test_no_usable_checkpoint_is_a_one_line_error_and_a_foreign_one_is_refused(faulty, store, tmp_path):
+    crashed_run(faulty, tmp_path, checkpoint_minutes=0, seed=0)
+    crashed_run(faulty, tmp_path, checkpoint_minutes=0, seed=1)
+    client = MlflowClient(store)
+    a, b = sorted(client.search_runs([client.get_experiment_by_name("curiosity").experiment_id]),
+                  key=lambda r: r.data.tags["seed"])  # fmt: skip
+    # Another run's checkpoint put in place of b's newest (as a store without hashes would let pass).
+    artifact_file(b, b.data.tags[CHECKPOINT_TAG]).write_bytes(artifact_file(a, a.data.tags[CHECKPOINT_TAG]).read_bytes())
+    client.delete_tag(b.info.run_id, CHECKPOINT_SHA_TAG)
+    expect = {"run_key": b.data.tags["run_key"], "run_id": b.info.run_id}
+    uri = store
+
+    def load(path):
+        return torch.load(path, weights_only=True)
+
+    state = load_checkpoint(client, uri, b.info.run_id, load, expect)
+    assert state["update"] == 1 and state["run_id"] == b.info.run_id  # the previous, its own
+    # Both damaged: a clear error, no raw torch advice.
+    artifact_file(b, b.data.tags[PREVIOUS_CHECKPOINT_TAG]).write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match=r"no usable checkpoint for run \w+ .*mlflow runs delete") as err:
+        load_checkpoint(client, uri, b.info.run_id, load, expect)
+    assert "weights_only=False" not in str(err.value) and "\n" not in str(err.value)
+
+
+# -- preemption ------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("signum,code,reason", [(signal.SIGTERM, 143, "Preempted: SIGTERM"),
+                                                (signal.SIGINT, 130, "KeyboardInterrupt")])  # fmt: skip
+def test_a_signal_checkpoints_within_seconds_and_the_rerun_resumes(tmp_path, store, signum, code, reason):
+    # No timed checkpoint within the test: the only one is what the signal makes the run write.
+    args = ["scale=smoke", "scale.total_steps=1536", "checkpoint_minutes=60", "progress=false"]  # 12 updates
+    proc = cli(args, cwd=tmp_path, background=True)
+    deadline = time.time() + 240
+    while time.time() < deadline and proc.poll() is None:
+        logs = glob.glob(str(tmp_path / "outputs" / "*" / "run.log"))
+        if logs and re.search(r"update 3 ", Path(logs[0]).read_text()):
+            break
+        time.sleep(0.1)
+    os.killpg(proc.pid, signum)  # as a scheduler or a terminal does: the whole process group
+    sent = time.time()
+    assert proc.wait(timeout=60) == code
+    assert time.time() - sent < 20
+    client, run = only_run(store)
+    assert run.info.status == "KILLED" and run.data.tags[STOP_REASON_TAG].startswith(reason)
+    saved = update_of(run.data.tags[CHECKPOINT_TAG])
+    assert 3 <= saved < 12
+    assert steps_of(client, run.info.run_id) == [128 * k for k in range(1, saved + 1)]  # the buffered metrics too
+    assert LEASE_TAG not in run.data.tags  # released: a requeued job need not wait for it to expire
+
+    out = cli(args, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert f"resumed from update {saved}" in out.stdout + out.stderr
+    client, after = only_run(store)
+    assert after.info.status == "FINISHED" and STOP_REASON_TAG not in after.data.tags
+    assert steps_of(client, run.info.run_id) == [128 * k for k in range(1, 13)]
+
+
+# -- one trainer per run ----------------------------------------------------------------------------
+
+
+def test_a_live_lease_is_respected_and_a_dead_one_is_not(store):
+    client = MlflowClient(store)
+    run_id = client.create_run(client.create_experiment("leases")).info.run_id
+    lease = Lease(client, run_id, seconds=60)
+    future, past = f"{time.time() + 60:.3f}", f"{time.time() - 1:.3f}"
+    live_elsewhere = {LEASE_TAG: "node-7:4242:abcd1234", LEASE_EXPIRES_TAG: future}
+    with pytest.raises(RunInProgress, match="being trained by node-7:4242:abcd1234"):
+        lease.check_free(live_elsewhere)
+    lease.check_free({**live_elsewhere, LEASE_EXPIRES_TAG: past})  # silent for too long: dead
+    here = socket.gethostname()
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    lease.check_free({LEASE_TAG: f"{here}:{dead.pid}:abcd1234", LEASE_EXPIRES_TAG: future})  # gone from this host
+    with pytest.raises(RunInProgress):
+        lease.check_free({LEASE_TAG: f"{here}:{os.getppid()}:abcd1234", LEASE_EXPIRES_TAG: future})
+
+
+# -- the cluster set-up: a tracking server on PostgreSQL ------------------------------------------------
+
+
+def files_under(*roots: Path):
+    for root in roots:
+        for path in root.rglob("*"):
+            if path.is_file():
+                yield path
+
+
+def test_on_a_tracking_server_secrets_never_leak_and_one_trainer_holds_a_run(tmp_path, monkeypatch):
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    with postgres() as db, mlflow_server(db, tmp_path / "artifacts") as uri:
+        secret_uri = uri.replace("http://", "http://alice:s3cr3t-pw@")  # the server ignores the credentials
+        work = tmp_path / "work"
+        work.mkdir()
+        # 1. A one-cell sweep with a password in the URI: it shows up nowhere.
+        out = cli(["-m", "scale=smoke", "tracking=server", f"tracking.uri={secret_uri}", "progress=false"], cwd=work)
+        assert out.returncode == 0, out.stderr[-3000:]
+        client = MlflowClient(uri)
+        exp = client.get_experiment_by_name("curiosity").experiment_id
+        runs = client.search_runs([exp])
+        assert len(runs) == 2  # the sweep's parent and its one job
+        leaks = [f"{r.info.run_id} {k}" for r in runs for k, v in {**r.data.params, **r.data.tags}.items() if "s3cr3t" in v]
+        child = next(r for r in runs if "run_key" in r.data.tags)
+        config = Path(client.download_artifacts(child.info.run_id, "config.yaml", str(tmp_path)))
+        leaks += [str(p) for p in [config, *files_under(work)] if b"s3cr3t" in p.read_bytes()]
+        leaks += [line for line in (out.stdout + out.stderr).splitlines() if "s3cr3t" in line]
+        assert not leaks, leaks
+        assert "alice:***@" in child.data.params["tracking.uri"]
+        assert list(work.rglob("outcome.json")) and list(work.rglob(".hydra/overrides.yaml"))
+
+        # 2. Two launches of one new run at once: one trains it, the other steps back; steps logged once.
+        args = ["scale=smoke", "scale.total_steps=768", "checkpoint_minutes=0", "progress=false", "seed=5",
+                "tracking=server", f"tracking.uri={uri}"]  # fmt: skip
+        env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true", "HYDRA_FULL_ERROR": "0"}
+        cmd = [sys.executable, str(ROOT / "run.py"), *args]
+        procs = [subprocess.Popen([*cmd, f"hydra.run.dir={work}/two/{i}"], cwd=work, env=env, text=True,
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE) for i in range(2)]  # fmt: skip
+        results = [(p.wait(timeout=400), p.stdout.read() + p.stderr.read()) for p in procs]
+        codes = sorted(code for code, _ in results)
+        assert codes == [0, 2], results
+        loser = next(err for code, err in results if code == 2)
+        assert re.search(r"being trained by|created at the same moment|was taken by", loser), loser[-2000:]
+        [run] = client.search_runs([exp], "tags.seed = '5'")
+        assert run.info.status == "FINISHED"
+        assert steps_of(client, run.info.run_id) == [128 * k for k in range(1, 7)]
+        # Old checkpoints are deleted through the server as on SQLite: the newest and the previous stay.
+        assert len(client.list_artifacts(run.info.run_id, "checkpoints")) == 2
