@@ -30,7 +30,6 @@ SWEEP_TAG = "sweep"  # the sweep's name, on the parent and on every child
 SWEEP_KEY_TAG = "sweep_key"
 IS_SWEEP_TAG = "is_sweep"
 PARENT_TAG = "mlflow.parentRunId"
-RUN_TAGS = ("env", "env_family", "feat", "agent", "scale", "seed", "git_sha")  # set at creation, see trainer
 
 # -- metrics and artifacts -------------------------------------------------------------------------
 ALWAYS_LOGGED = "perf/sps"  # present at every step: the highest step logged is read from it

@@ -10,7 +10,7 @@ from curiosity.config import AtariConfig, rollout_bytes
 from curiosity.envs import make_vec_env
 from curiosity.envs.vector import VecEnv
 from curiosity.envs.wrappers import FrameStack, ProcessFrame84
-from curiosity.rollout import Rollout, RolloutCollector
+from curiosity.rollout import RolloutCollector
 from tests.fake_env import CountingEnv
 
 
