@@ -1,7 +1,7 @@
 """Entry point: python run.py [env=atari env.game=<Game>] [feat=rf|idf|vae|pixels] [agent=...] [scale=...].
 
 Hydra composes conf/config.yaml with the command-line overrides (with -m, or an env set such as
-env=atari48, one job per cell of the grid); curiosity.config checks each job's config before
+env=atari48, one job per cell of the grid); curiosity.validation checks each job's config before
 anything trains; curiosity.trainer.train runs it and records it in MLflow.
 """
 
@@ -12,23 +12,18 @@ import sys
 import hydra
 from omegaconf import DictConfig
 
-from curiosity.config import ConfigError, validate
-from curiosity.sweep import (
-    available_cores,
-    dry_run,
-    is_multirun,
-    parent_run_id,
-    record_outcome,
-    scrub_hydra_files,
-    share_machine,
-)
-from curiosity.tracking import CheckpointError, Diverged, Preempted, RunInProgress
+from curiosity.config import ConfigError
+from curiosity.cores import available_cores, is_multirun, share_machine
+from curiosity.sweep import dry_run, parent_run_id, record_outcome, scrub_hydra_files
+from curiosity.tracking import CheckpointError, Diverged, Preempted, RunInProgress, TrackingOutage
+from curiosity.validation import validate
 
 log = logging.getLogger("curiosity")
 
 # What a single run's exit status means (a multirun job records the same in its outcome.json instead).
 EXIT_BAD_INPUT = 2  # the config, the store or a checkpoint cannot train: the message says why
 EXIT_DIVERGED = 3  # a loss, reward or parameter stopped being finite; the last good checkpoint is kept
+EXIT_OUTAGE = 75  # EX_TEMPFAIL: the tracking store stayed down; the state is on local disk; run it again later
 EXIT_SIGTERM = 128 + signal.SIGTERM  # preempted: checkpointed, resumable; run the same command again
 EXIT_SIGINT = 128 + signal.SIGINT
 
@@ -54,15 +49,21 @@ def main(cfg: DictConfig) -> str:
 
 def stopped(err: BaseException, typed) -> str:
     """One line saying why, and the exit status (single run) or the outcome (multirun job) that goes with it."""
-    expected = (ConfigError, RunInProgress, CheckpointError, Diverged, Preempted, KeyboardInterrupt)
+    expected = (ConfigError, RunInProgress, CheckpointError, Diverged, TrackingOutage, Preempted, KeyboardInterrupt)
     if not isinstance(err, expected) and not isinstance(err, Exception):
         raise err  # SystemExit and the like: not ours to report
-    status = {RunInProgress: "busy", Preempted: "preempted", KeyboardInterrupt: "interrupted"}.get(type(err), "failed")
+    status = {RunInProgress: "busy", TrackingOutage: "outage", Preempted: "preempted",
+              KeyboardInterrupt: "interrupted"}.get(type(err), "failed")  # fmt: skip
     if not is_multirun():
         if not isinstance(err, expected):
             raise err  # a bug: the traceback is the report
         log.error("%s", err or type(err).__name__)
-        code = {Diverged: EXIT_DIVERGED, Preempted: EXIT_SIGTERM, KeyboardInterrupt: EXIT_SIGINT}
+        code = {
+            Diverged: EXIT_DIVERGED,
+            TrackingOutage: EXIT_OUTAGE,
+            Preempted: EXIT_SIGTERM,
+            KeyboardInterrupt: EXIT_SIGINT,
+        }
         sys.exit(code.get(type(err), EXIT_BAD_INPUT))
     # One failed cell must not stop the sweep; the sweep's summary lists it at the end.
     if isinstance(err, expected):
@@ -72,6 +73,9 @@ def stopped(err: BaseException, typed) -> str:
     record_outcome(status, typed, err)
     if isinstance(err, KeyboardInterrupt):
         raise err  # Ctrl-C stops the whole sweep
+    if isinstance(err, Preempted) and err.requeue is not None:
+        log.info("checkpoint saved; submitit requeues the job, which resumes the run")
+        err.requeue(signal.SIGUSR2, None)  # requeues the SLURM job, then exits
     return status
 
 

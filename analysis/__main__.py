@@ -17,9 +17,15 @@ from analysis.report import build, log_to_parents
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m analysis", description=__doc__.splitlines()[0])
-    parser.add_argument("targets", nargs="+", help="sweep names (their parent runs' `sweep` tag), parent run ids or experiments; several are pooled")
+    parser.add_argument(
+        "targets",
+        nargs="+",
+        help="sweep names (their parent runs' `sweep` tag), parent run ids or experiments; several are pooled",
+    )
     parser.add_argument("--out", type=Path, required=True, help="folder for the tables, figures and report.md")
-    parser.add_argument("--tracking-uri", default=None, help="default: $MLFLOW_TRACKING_URI, else sqlite:///<cwd>/mlflow.db")
+    parser.add_argument(
+        "--tracking-uri", default=None, help="default: $MLFLOW_TRACKING_URI, else sqlite:///<cwd>/mlflow.db"
+    )
     parser.add_argument("--filter", default=None, help="an MLflow filter string, e.g. \"tags.env = 'Pong'\"")
     parser.add_argument("--cache", type=Path, default=Path(".cache/analysis"), help="Parquet cache of curves")
     parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples for confidence intervals")

@@ -8,7 +8,9 @@ by adding a FigureSpec for its own metric (e.g. episode length for two-player Po
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import matplotlib
 
@@ -29,7 +31,9 @@ ORDER = ["pixels", "rf", "idf", "vae", "extrinsic", "ext_int", "random"]
 
 def _methods(study: Study, methods: list[str] | None) -> list[str]:
     present = set(study.finished().method)
-    chosen = [m for m in (methods or sorted(present, key=lambda m: (ORDER.index(m) if m in ORDER else 99, m))) if m in present]
+    chosen = [
+        m for m in (methods or sorted(present, key=lambda m: (ORDER.index(m) if m in ORDER else 99, m))) if m in present
+    ]
     return chosen
 
 
@@ -62,7 +66,7 @@ def panels(study: Study, metric: str = RETURN, methods: list[str] | None = None,
         return None
     rows, cols = _grid(len(envs))
     fig, axes = plt.subplots(rows, cols, figsize=(3.4 * cols, 2.6 * rows), squeeze=False)
-    for ax, env in zip(axes.flat, envs):
+    for ax, env in zip(axes.flat, envs, strict=False):  # the grid may have spare axes
         used: dict[str, int] = {}
         for method in methods:
             ids = runs[(runs.env == env) & (runs.method == method)].run_id.tolist()
@@ -80,11 +84,18 @@ def panels(study: Study, metric: str = RETURN, methods: list[str] | None = None,
         ax.tick_params(labelsize=7)
     for ax in axes.flat[len(envs) :]:
         ax.set_visible(False)
-    by_label = {}
+    by_label: dict[str, Any] = {}
     for ax in axes.flat[: len(envs)]:
-        for handle, label in zip(*ax.get_legend_handles_labels()):
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
             by_label.setdefault(label.rsplit(" (", 1)[0], handle)  # drop the seed count
-    fig.legend(by_label.values(), by_label.keys(), loc="lower center", ncol=min(4, len(by_label)), frameon=False, fontsize=8)
+    fig.legend(
+        list(by_label.values()),
+        list(by_label.keys()),
+        loc="lower center",
+        ncol=min(4, len(by_label)),
+        frameon=False,
+        fontsize=8,
+    )
     fig.suptitle(f"{study.name}: {LABELS.get(metric, metric)} (mean ± s.e. over seeds)", fontsize=11)
     fig.tight_layout(rect=(0, 0.04 + 0.03 * math.ceil(len(by_label) / 4), 1, 0.96))
     return fig
@@ -148,9 +159,9 @@ def varies(key: str):
 class FigureSpec:
     name: str
     caption: str
-    draw: object  # (study, **kwargs) -> matplotlib Figure | None (None: nothing to draw for this study)
+    draw: Callable[..., Any]  # (study, **kwargs) -> matplotlib Figure | None (None: nothing to draw for this study)
     kwargs: dict = field(default_factory=dict)
-    when: object = staticmethod(lambda study: True)  # (study) -> bool: does this study call for the figure
+    when: Callable[[Any], bool] = staticmethod(lambda study: True)  # does this study call for the figure
 
 
 FIGURES = [

@@ -172,14 +172,16 @@ def expected_cells(parent: Run) -> list[dict[str, str]]:
         if key == "env" or key.startswith("hydra") or key.split(".")[0] in VOLATILE_KEYS:
             continue
         axes[GROUP_PARAMS.get(key, key)] = [v.strip() for v in str(value).split(",")]
-    return [dict(zip(axes, combo)) for combo in itertools.product(*axes.values())]
+    return [dict(zip(axes, combo, strict=True)) for combo in itertools.product(*axes.values())]
 
 
 def _same(param: str | None, value: str) -> bool:
     if param == value:
         return True
+    if param is None:
+        return False
     try:
-        return param is not None and float(param) == float(value)
+        return float(param) == float(value)
     except ValueError:
         return param.lower() == value.lower()
 
@@ -215,7 +217,9 @@ def check(runs: pd.DataFrame, parents: list[Run]) -> list[str]:
     for env, group in finished.groupby("env"):
         budgets = group.groupby("method").total_steps.first()
         if budgets.nunique() > 1:
-            issues.append(f"{env}: budgets differ between methods ({', '.join(f'{m}: {b}' for m, b in budgets.items())})")
+            issues.append(
+                f"{env}: budgets differ between methods ({', '.join(f'{m}: {b}' for m, b in budgets.items())})"
+            )
     return issues
 
 
@@ -252,10 +256,13 @@ def load_study(
     found = [run for runs, _, _ in resolved for run in runs]
     name = " + ".join(n for _, n, _ in resolved)
     parents = [p for _, _, p in resolved if p is not None]
-    parent = parents[0] if len(parents) == 1 else None
     if filter_string:
         experiments = sorted({r.info.experiment_id for r in found})
-        keep = {r.info.run_id for r in client.search_runs(experiments, filter_string, max_results=50000)} if found else set()
+        keep = (
+            {r.info.run_id for r in client.search_runs(experiments, filter_string, max_results=50000)}
+            if found
+            else set()
+        )
         found = [r for r in found if r.info.run_id in keep]
     runs = pd.DataFrame([run_row(r) for r in found], columns=None if found else list(RUN_COLUMNS))
     issues = ([] if found else [f"no runs in {name}"]) + check(runs, parents)

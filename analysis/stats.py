@@ -39,8 +39,8 @@ def aligned(curves: pd.DataFrame, runs: list[str], metric: str, grid: np.ndarray
     sel = curves[(curves.metric == metric) & curves.run_id.isin(runs)]
     by_run = {rid: g for rid, g in sel.groupby("run_id")}
     return np.stack(
-        [interpolate(by_run[r].frames.values, by_run[r].value.values, grid) if r in by_run else np.full(len(grid), np.nan)
-         for r in runs]
+        [interpolate(by_run[r].frames.values, by_run[r].value.values, grid) if r in by_run
+         else np.full(len(grid), np.nan) for r in runs]
     ) if runs else np.empty((0, len(grid)))  # fmt: skip
 
 

@@ -10,7 +10,15 @@ import numpy as np
 import pandas as pd
 
 from analysis.load import Study
-from analysis.stats import aligned, frame_grid, iqm, mean_se, normalize, probability_of_improvement, stratified_bootstrap_ci
+from analysis.stats import (
+    aligned,
+    frame_grid,
+    iqm,
+    mean_se,
+    normalize,
+    probability_of_improvement,
+    stratified_bootstrap_ci,
+)
 
 RETURN = "ext/return_mean"
 RANDOM = "random"
@@ -62,7 +70,9 @@ def compare(study: Study, a: str, b: str, metric: str = RETURN) -> pd.DataFrame:
             {"env": env, "a": a, "b": b, "frac_above": most, "better_most": bool(most > 0.5),
              "final_a": fa, "final_b": fb, "better_end": bool(fa > fb)}
         )  # fmt: skip
-    return pd.DataFrame(rows, columns=["env", "a", "b", "frac_above", "better_most", "better_end", "final_a", "final_b"])
+    return pd.DataFrame(
+        rows, columns=["env", "a", "b", "frac_above", "better_most", "better_end", "final_a", "final_b"]
+    )
 
 
 def win_rates(study: Study, metric: str = RETURN) -> pd.DataFrame:
@@ -161,17 +171,18 @@ def pct(wins: int, games: int) -> str:
 
 def win_rates_md(df: pd.DataFrame) -> str:
     view = pd.DataFrame(
-        {"method": df.method, "beats random for most of training": [pct(w, g) for w, g in zip(df.wins_most, df.games)],
-         "beats random at the end": [pct(w, g) for w, g in zip(df.wins_end, df.games)]}
+        {"method": df.method,
+         "beats random for most of training": [pct(w, g) for w, g in zip(df.wins_most, df.games, strict=True)],
+         "beats random at the end": [pct(w, g) for w, g in zip(df.wins_end, df.games, strict=True)]}
     )  # fmt: skip
     return markdown(view)
 
 
 def head_to_head_md(df: pd.DataFrame) -> str:
     view = pd.DataFrame(
-        {"comparison": [f"{a} vs {b}" for a, b in zip(df.a, df.b)],
-         "better for most of training": [pct(w, g) for w, g in zip(df.wins_most, df.games)],
-         "better at the end": [pct(w, g) for w, g in zip(df.wins_end, df.games)]}
+        {"comparison": [f"{a} vs {b}" for a, b in zip(df.a, df.b, strict=True)],
+         "better for most of training": [pct(w, g) for w, g in zip(df.wins_most, df.games, strict=True)],
+         "better at the end": [pct(w, g) for w, g in zip(df.wins_end, df.games, strict=True)]}
     )  # fmt: skip
     return markdown(view)
 
@@ -180,7 +191,7 @@ def by_game_md(df: pd.DataFrame, labels: dict[str, str] | None = None) -> str:
     """Methods as rows, games as columns, 'mean ± se' cells (the paper's layout for the sparse table)."""
     if df.empty:
         return markdown(df)
-    cells = df.assign(cell=[fmt(m, s) for m, s in zip(df["mean"], df.se)])
+    cells = df.assign(cell=[fmt(m, s) for m, s in zip(df["mean"], df.se, strict=True)])
     wide = cells.pivot(index="method", columns="env", values="cell").fillna("–")
     wide.index = [(labels or {}).get(m, m) for m in wide.index]
     return markdown(wide.reset_index().rename(columns={"index": "method"}))
@@ -189,6 +200,7 @@ def by_game_md(df: pd.DataFrame, labels: dict[str, str] | None = None) -> str:
 def aggregate_md(df: pd.DataFrame) -> str:
     view = pd.DataFrame(
         {"method": df.method, "games": df.games,
-         "IQM (normalised)": [f"{p:.2f} [{lo:.2f}, {hi:.2f}]" for p, lo, hi in zip(df.iqm, df.ci_low, df.ci_high)]}
+         "IQM (normalised)": [f"{p:.2f} [{lo:.2f}, {hi:.2f}]"
+                              for p, lo, hi in zip(df.iqm, df.ci_low, df.ci_high, strict=True)]}
     )  # fmt: skip
     return markdown(view)

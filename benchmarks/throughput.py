@@ -32,6 +32,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 import curiosity  # noqa: E402,F401  (before torch: it sets the allocator's huge-page switch, as run.py does)
+
 RESULTS = Path(__file__).with_name("RESULTS.md")
 
 
@@ -70,10 +71,9 @@ def measure(args) -> dict:
     from curiosity.agent import Agent
     from curiosity.config import AgentConfig, Feat, FeatConfig
     from curiosity.envs import env_fn, make_vec_env, random_agent_obs_stats
-    from curiosity.networks import sample_actions
+    from curiosity.ppo import learn
     from curiosity.reward import RewardNormalizer
     from curiosity.rollout import RolloutCollector
-    from curiosity.ppo import learn
     from curiosity.trainer import resolve_device
 
     torch.set_num_threads(args.threads)
@@ -106,28 +106,7 @@ def measure(args) -> dict:
             learn(agent, optimizer, norm, rollout, cfg, rng)
         sync()
         e2e = batch * args.updates / (time.perf_counter() - start)
-
-        parts = {}
-        actions = np.random.default_rng(1)
-        start = time.perf_counter()
-        for _ in range(args.num_steps):
-            for lump in lumps:
-                lump.step_async(actions.integers(0, venv.num_actions, lump.num_envs))
-            for lump in lumps:
-                lump.step_wait()
-        parts["env"] = time.perf_counter() - start
-
-        obs = torch.from_numpy(np.concatenate([lump.obs for lump in lumps])).to(device)
-        with torch.no_grad():
-            sync()
-            start = time.perf_counter()
-            for _ in range(args.num_steps):
-                with agent.autocast():
-                    logits, _ = agent.policy(agent.obs_norm(obs))
-                sample_actions(logits.float()).cpu()
-            sync()
-        parts["policy"] = time.perf_counter() - start
-
+        parts = time_parts(args, lumps, agent, sync)
         # learn() times its own two phases (its .item() calls synchronise a GPU before each reading).
         metrics = learn(agent, optimizer, norm, rollout, cfg, rng)
         parts["reward"], parts["optimisation"] = metrics["perf/reward_s"], metrics["perf/update_s"]
@@ -146,11 +125,42 @@ def measure(args) -> dict:
     }  # fmt: skip
 
 
+def time_parts(args, lumps, agent, sync) -> dict[str, float]:
+    """Seconds of one rollout's env steps alone (random actions) and of its policy passes alone."""
+    import numpy as np
+    import torch
+
+    from curiosity.networks import sample_actions
+
+    parts = {}
+    actions = np.random.default_rng(1)
+    start = time.perf_counter()
+    for _ in range(args.num_steps):
+        for lump in lumps:
+            lump.step_async(actions.integers(0, lump.num_actions, lump.num_envs))
+        for lump in lumps:
+            lump.step_wait()
+    parts["env"] = time.perf_counter() - start
+
+    device = next(agent.parameters()).device
+    obs = torch.from_numpy(np.concatenate([lump.obs for lump in lumps])).to(device)
+    with torch.no_grad():
+        sync()
+        start = time.perf_counter()
+        for _ in range(args.num_steps):
+            with agent.autocast():
+                logits, _ = agent.policy(agent.obs_norm(obs))
+            sample_actions(logits.float()).cpu()
+        sync()
+    parts["policy"] = time.perf_counter() - start
+    return parts
+
+
 def storage(num_envs: int = 2048, num_steps: int = 128) -> dict:
     """Allocate (and touch) one rollout's buffers at the Mario scaling experiment's 2048 envs."""
     import torch
 
-    from curiosity.config import rollout_bytes
+    from curiosity.validation import rollout_bytes
 
     k, h, w = 4, 84, 84
     frames = torch.ones((num_envs, num_steps + k, h, w), dtype=torch.uint8)  # touched: the pages are real
@@ -188,10 +198,10 @@ def numerics(args) -> dict:
             torch.manual_seed(1)
             with torch.no_grad():
                 reward = intrinsic_reward(agent, rollout).rewards
-                idx = torch.arange(2)
-                x = agent.segment_inputs(rollout, idx)
+                batch = next(rollout.minibatches(2))
+                x = agent.obs_norm(batch.stacks)
                 n = 2 * rollout.num_steps
-                actions = rollout.actions[idx].flatten()
+                actions = batch.actions
                 with agent.autocast():
                     logits, values = agent.policy(x[:n])
                     enc, enc_next = agent.encode(x, 2, rollout.num_steps)
@@ -199,7 +209,7 @@ def numerics(args) -> dict:
                     aux = agent.features.aux_loss(enc, enc_next, actions, x[:n]).mean().float()
                     dyn = agent.dynamics_error(enc.features, enc_next.features, actions).mean()
                 adv = torch.linspace(-1, 1, n)
-                losses = ppo_losses(logits.float(), values.float(), actions, rollout.logp[idx].flatten() * 0 - 1.0,
+                losses = ppo_losses(logits.float(), values.float(), actions, batch.logp * 0 - 1.0,
                                     adv, torch.zeros(n), AgentConfig().clip_coef)  # fmt: skip
             results[bf16] = {"reward": reward, "policy": losses["policy"], "value": losses["value"],
                              "entropy": losses["entropy"], "aux": aux, "dynamics": dyn}  # fmt: skip
@@ -225,7 +235,10 @@ def machine(device: str) -> dict:
 
 
 def table(rows: list[dict]) -> str:
-    head = "| feat | precision | end-to-end SPS | ceiling SPS | ratio | env | policy | reward | optimisation | env-only SPS | peak RSS MB |"
+    head = (
+        "| feat | precision | end-to-end SPS | ceiling SPS | ratio | env | policy | reward | optimisation "
+        "| env-only SPS | peak RSS MB |"
+    )
     lines = [head, "|" + "---|" * 11]
     for r in rows:
         p = r["parts_s"]
@@ -237,7 +250,7 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def main() -> None:
+def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--feats", default="rf,idf,vae,pixels")
     parser.add_argument("--precision", default="fp32,bf16", help="fp32, bf16 or both (comma-separated)")
@@ -259,7 +272,11 @@ def main() -> None:
     parser.add_argument("--no-append", action="store_true", help=f"do not append to {RESULTS.name}")
     parser.add_argument("--note", default="", help="a line to record with the table (what changed)")
     parser.add_argument("--one", default=None, help=argparse.SUPPRESS)  # internal: feat,precision in this process
-    args = parser.parse_args()
+    return parser.parse_args()
+
+
+def main() -> None:
+    args = parse_args()
     env_config(args)  # a bad --env fails here, before any child process
     if args.quick:
         args.num_envs, args.num_steps, args.minibatches, args.updates, args.epochs = 8, 16, 4, 1, 1
@@ -269,18 +286,7 @@ def main() -> None:
         print("RESULT " + json.dumps(measure(args)), flush=True)
         return
 
-    rows = []
-    for feat in args.feats.split(","):
-        for precision in args.precision.split(","):
-            argv = [a for a in sys.argv[1:] if a not in ("--storage", "--numerics")]
-            cmd = [sys.executable, __file__, *argv, "--one", f"{feat},{precision}"]
-            out = subprocess.run(cmd, capture_output=True, text=True)
-            line = next((ln for ln in out.stdout.splitlines() if ln.startswith("RESULT ")), None)
-            if line is None:
-                raise SystemExit(f"{feat}/{precision} failed:\n{out.stderr[-3000:]}")
-            rows.append(json.loads(line[len("RESULT ") :]))
-            print(table(rows[-1:]).splitlines()[-1], flush=True)  # each row as it comes: hours at paper settings
-
+    rows = measure_each(args)
     info = machine(args.device)
     settings = (f"{env_label(args)}, {args.num_envs} envs x {args.num_steps} steps, {args.epochs} epochs x "
                 f"{args.minibatches} minibatches, {args.threads} torch threads, {args.workers} env workers"
@@ -297,20 +303,42 @@ def main() -> None:
         args.feats = args.feats.split(",")
         for feat, r in numerics(args).items():
             rel = ", ".join(f"{k} {v:.2%}" for k, v in r["rel_diff"].items())
-            text.append(f"\nbf16 vs fp32, {feat}: mean relative difference {rel}; reward correlation {r['reward_corr']:.4f}")
+            text.append(
+                f"\nbf16 vs fp32, {feat}: mean relative difference {rel}; reward correlation {r['reward_corr']:.4f}"
+            )
     report = "\n".join(text)
     print(f"\n{settings}\n{info}\n\n{report}")
     if not args.no_append:
-        stamp = datetime.datetime.now().strftime("%Y-%m-%d %H:%M")
-        with open(RESULTS, "a") as handle:
-            handle.write(f"\n## {stamp}: {settings}\n\n")
-            handle.write(f"Machine: {info['cpu']}, {info['cores']} cores (AMX-BF16: {info['amx']}), GPU: {info['gpu']}, "
-                         f"torch {info['torch']}, Python {info['python']}.  \n")  # fmt: skip
-            handle.write(f"Command: `python benchmarks/{Path(__file__).name} {shlex.join(sys.argv[1:])}`  \n")
-            if args.note:
-                handle.write(f"Note: {args.note}\n")
-            handle.write(f"\n{report}\n")
+        append_results(settings, info, report, args.note)
         print(f"\nappended to {RESULTS}")
+
+
+def measure_each(args) -> list[dict]:
+    """One child process per (feat, precision), so each row's peak memory is its own."""
+    rows = []
+    for feat in args.feats.split(","):
+        for precision in args.precision.split(","):
+            argv = [a for a in sys.argv[1:] if a not in ("--storage", "--numerics")]
+            cmd = [sys.executable, __file__, *argv, "--one", f"{feat},{precision}"]
+            out = subprocess.run(cmd, capture_output=True, text=True)
+            line = next((ln for ln in out.stdout.splitlines() if ln.startswith("RESULT ")), None)
+            if line is None:
+                raise SystemExit(f"{feat}/{precision} failed:\n{out.stderr[-3000:]}")
+            rows.append(json.loads(line[len("RESULT ") :]))
+            print(table(rows[-1:]).splitlines()[-1], flush=True)  # each row as it comes: hours at paper settings
+    return rows
+
+
+def append_results(settings: str, info: dict, report: str, note: str) -> None:
+    stamp = datetime.datetime.now().strftime("%Y-%m-%d %H:%M")
+    with open(RESULTS, "a") as handle:
+        handle.write(f"\n## {stamp}: {settings}\n\n")
+        handle.write(f"Machine: {info['cpu']}, {info['cores']} cores (AMX-BF16: {info['amx']}), "
+                     f"GPU: {info['gpu']}, torch {info['torch']}, Python {info['python']}.  \n")  # fmt: skip
+        handle.write(f"Command: `python benchmarks/{Path(__file__).name} {shlex.join(sys.argv[1:])}`  \n")
+        if note:
+            handle.write(f"Note: {note}\n")
+        handle.write(f"\n{report}\n")
 
 
 if __name__ == "__main__":

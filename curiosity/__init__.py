@@ -1,4 +1,7 @@
-"""curiosity: PPO driven by forward-dynamics curiosity (Burda et al., 'Large-Scale Study of Curiosity-Driven Learning')."""
+"""curiosity: PPO driven by forward-dynamics curiosity.
+
+Burda et al., 'Large-Scale Study of Curiosity-Driven Learning' (ICLR 2019).
+"""
 
 import os
 

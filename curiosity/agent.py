@@ -2,7 +2,7 @@
 
 The policy has its own CNN; the feature space and the dynamics model are separate networks with
 disjoint parameters, so one Adam over all of them equals three optimisers on the same minibatches
-(reference §2.6).
+(docs/authors-code.md §2.6).
 """
 
 from __future__ import annotations
@@ -16,7 +16,6 @@ from curiosity.config import Feat, FeatConfig
 from curiosity.dynamics import MLPDynamics, UNetDynamics, prediction_error
 from curiosity.features import Encoding, make_feature_space
 from curiosity.networks import ObsNormalizer, Policy
-from curiosity.rollout import Rollout
 
 
 def split_next(h: torch.Tensor, num_envs: int, num_steps: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -41,6 +40,7 @@ class Agent(nn.Module):
         self.obs_norm.set_stats(ob_mean, ob_std)
         self.policy = Policy(obs_shape, num_actions)
         self.features = make_feature_space(feat, obs_shape, num_actions, ob_std)
+        self.dynamics: UNetDynamics | MLPDynamics
         if feat.kind == Feat.pixels:
             self.dynamics = UNetDynamics(obs_shape, num_actions)
         else:
@@ -48,7 +48,7 @@ class Agent(nn.Module):
         # Channels-last conv weights (with channels-last inputs, see ObsNormalizer) let oneDNN skip its
         # layout reorders: optimisation epochs 1.4x (fp32) and 1.5x (bf16) faster on CPU
         # (benchmarks/RESULTS.md); same math.
-        self.to(memory_format=torch.channels_last)
+        self.to(memory_format=torch.channels_last)  # type: ignore[call-overload]  # Module.to takes it; stubs lag
 
     def autocast(self):
         """bfloat16 autocast for the network passes when precision=bf16 (callers cast outputs to float)."""
@@ -70,14 +70,9 @@ class Agent(nn.Module):
         """Per-sample forward-model error: the intrinsic reward, and the dynamics loss.
 
         Input and target pass through detach(): the dynamics loss never trains the features
-        (reference §9.3; with it, features would collapse and random features could not exist).
+        (docs/authors-code.md §9.3; with it, features would collapse and random features could not exist).
         """
         return prediction_error(self.dynamics(phi.detach(), actions), phi_next.detach())
-
-    def segment_inputs(self, rollout: Rollout, envs: torch.Tensor | slice) -> torch.Tensor:
-        """The chosen envs' observations, normalised, as [x_{e,t} for e, t < T] + [x_{e,T} for e]:
-        the layout encode() and split_next() expect."""
-        return self.obs_norm(rollout.segment_stacks(envs))
 
 
 class RandomAgent(nn.Module):

@@ -1,10 +1,12 @@
-"""Forward-dynamics models f(phi(x_t), a_t) -> phi(x_{t+1}) (reference §3.4, §3.5).
+"""Forward-dynamics models f(phi(x_t), a_t) -> phi(x_{t+1}) (docs/authors-code.md §3.4, §3.5).
 
 The action is one-hot and concatenated to the input of every layer. The prediction error, averaged
 over feature dims, is both the intrinsic reward and the dynamics loss.
 """
 
 from __future__ import annotations
+
+from typing import cast
 
 import torch
 from torch import nn
@@ -14,7 +16,7 @@ from curiosity.networks import fc, glorot_, leaky_relu
 
 
 def prediction_error(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """Per-sample mean squared error over every feature dim (mean, not sum: reference §9.5), in float32."""
+    """Per-sample mean squared error over every feature dim (mean, not sum: docs/authors-code.md §9.5), in float32."""
     return (pred.float() - target.float()).pow(2).flatten(1).mean(1)
 
 
@@ -43,7 +45,8 @@ class MLPDynamics(nn.Module):
     def forward(self, phi: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         a = F.one_hot(actions, self.num_actions).to(phi.dtype)
         h = leaky_relu(self.first(_cond(phi, a)))
-        for dense1, dense2 in self.blocks:
+        for block in self.blocks:
+            dense1, dense2 = cast(nn.ModuleList, block)
             r = leaky_relu(dense1(_cond(h, a)))
             h = h + dense2(_cond(r, a))  # no activation after the sum
         return self.out(_cond(h, a))
@@ -53,7 +56,7 @@ class UNetDynamics(nn.Module):
     """Action-conditioned U-Net predicting the next normalised frame stack (used with feat=pixels).
 
     96x96 (84 padded by 6) -> 32 -> 16 -> 8 -> fc 512, 4 residual dense blocks, fc 4096 -> 8 -> 16 -> 32 -> 96,
-    with additive skips, cropped back to 84x84. Paddings reproduce TF 'same' (reference §3.7).
+    with additive skips, cropped back to 84x84. Paddings reproduce TF 'same' (docs/authors-code.md §3.7).
     """
 
     def __init__(self, obs_shape: tuple[int, ...], num_actions: int, hidsize: int = 512, num_blocks: int = 4):
@@ -88,7 +91,8 @@ class UNetDynamics(nn.Module):
         s2 = leaky_relu(self.down[1](_cond(s1, a)))
         s3 = leaky_relu(self.down[2](_cond(s2, a)))
         h = leaky_relu(self.fc_in(_cond(s3.flatten(1), a)))
-        for dense1, dense2 in self.blocks:
+        for block in self.blocks:
+            dense1, dense2 = cast(nn.ModuleList, block)
             r = leaky_relu(dense1(_cond(h, a)))
             h = h + dense2(_cond(r, a))
         h = leaky_relu(self.fc_out(_cond(h, a))).view(-1, 64, 8, 8) + s3

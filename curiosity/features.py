@@ -1,4 +1,4 @@
-"""The four feature spaces phi(x) in which curiosity measures prediction error (reference §3.3).
+"""The four feature spaces phi(x) in which curiosity measures prediction error (docs/authors-code.md §3.3).
 
 Each takes the normalised observation and returns an `Encoding`: the features the dynamics model
 predicts, plus what its own loss needs. `aux_loss` is the feature space's own training loss per
@@ -120,7 +120,7 @@ class Deconvnet(nn.Module):
     """The reference's `small_deconvnet`: fc to 8x8x64, then 3 transposed convs to 96x96, cropped to 84x84.
 
     TF 'same' transposed convs map to PyTorch padding 1 (k4 s2) and 3 (k8 s2); the last (k8 s3) gives
-    101 rows unpadded, of which TF keeps [2:98]; with the [6:-6] crop that is [8:92] (reference §3.7).
+    101 rows unpadded, of which TF keeps [2:98]; with the [6:-6] crop that is [8:92] (docs/authors-code.md §3.7).
     A learned positional bias, initialised to 0, is added to the output.
     """
 

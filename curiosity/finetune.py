@@ -23,10 +23,12 @@ def initial_weights(cfg: Config, uri: str) -> tuple[dict, str]:
     Called before this run exists in the store, so a missing source run creates nothing.
     """
     value = cfg.init_from
+    assert value is not None, "initial_weights is only called with init_from set"
     if value.endswith(".pt"):
         return _load(Path(value))["agent"], str(Path(value).resolve())
     client = MlflowClient(uri)
     match = INIT_FROM.match(value)
+    assert match is not None, "validate() checked init_from against INIT_FROM"
     if match.group("key"):
         key = match.group("key")
         field_type = type(getattr(cfg.env, key))
@@ -39,6 +41,7 @@ def initial_weights(cfg: Config, uri: str) -> tuple[dict, str]:
                 f"init_from={value!r}: the run to start from (run_key {run_key(sibling)}, env.{key}="
                 f"{match.group('value')}) is {'not finished' if run else 'not in this experiment'}; train it first"
             )
+        assert run is not None  # a finished state comes with its run
         run_id = run.info.run_id
     else:
         run_id = value

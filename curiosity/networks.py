@@ -1,12 +1,14 @@
-"""The CNN trunk, the policy, and the initialisers, as in the reference (§3).
+"""The CNN trunk, the policy, and the initialisers, as in the authors' code (docs/authors-code.md §3).
 
 Conventions carried over from TensorFlow: dense layers built with `fc` use normc(1.0) init (each
 output unit's weight vector Gaussian, rescaled to norm 1), every other layer Glorot-uniform, biases 0;
-leaky ReLU has slope 0.2 (TF's default, not PyTorch's 0.01). Layout is NCHW; no weights are
-transferred from the reference, so the flatten order does not matter.
+leaky ReLU has slope 0.2 (TF's default, not PyTorch's 0.01). Tensors are NCHW, stored channels-last
+for speed (see Agent); no weights are transferred from TensorFlow, so the flatten order does not matter.
 """
 
 from __future__ import annotations
+
+from typing import TypeVar
 
 import torch
 from torch import nn
@@ -28,10 +30,13 @@ def normc_(layer: nn.Linear, std: float = 1.0) -> nn.Linear:
     return layer
 
 
-def glorot_(layer: nn.Module) -> nn.Module:
+Layer = TypeVar("Layer", nn.Linear, nn.Conv2d, nn.ConvTranspose2d)
+
+
+def glorot_(layer: Layer) -> Layer:
     """TF's default kernel initializer (Glorot-uniform), zero bias."""
     nn.init.xavier_uniform_(layer.weight)
-    nn.init.zeros_(layer.bias)
+    nn.init.zeros_(layer.bias)  # type: ignore[arg-type]  # every layer here has one
     return layer
 
 
@@ -79,7 +84,10 @@ class SmallConvNet(nn.Module):
 
 
 class ObsNormalizer(nn.Module):
-    """(uint8 obs - per-pixel mean) / scalar std, from a random agent and frozen for the run (reference §4)."""
+    """(uint8 obs - per-pixel mean) / scalar std, from a random agent, frozen for the run (docs/authors-code.md §4)."""
+
+    mean: torch.Tensor
+    std: torch.Tensor
 
     def __init__(self, obs_shape: tuple[int, ...]):
         super().__init__()

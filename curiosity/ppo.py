@@ -1,4 +1,4 @@
-"""The algorithm's update: reward -> mixing -> normalisation -> GAE -> PPO epochs (reference §2.3-§2.6).
+"""The algorithm's update: reward -> mixing -> normalisation -> GAE -> PPO epochs (docs/authors-code.md §2.3-§2.6).
 
 `learn` is the whole step after a rollout; the trainer and the benchmark both call it.
 """
@@ -16,7 +16,7 @@ from curiosity.agent import Agent
 from curiosity.config import AgentConfig
 from curiosity.features import Encoding
 from curiosity.reward import RewardNormalizer, intrinsic_reward, mix_rewards
-from curiosity.rollout import Rollout
+from curiosity.rollout import Rollout, Segments
 
 
 def learn(
@@ -84,7 +84,7 @@ def gae(
 
 
 def normalize_advantages(advantages: torch.Tensor) -> torch.Tensor:
-    """Once per update over the whole batch, population std, epsilon 1e-7 (reference §2.5)."""
+    """Once per update over the whole batch, population std, epsilon 1e-7 (docs/authors-code.md §2.5)."""
     return (advantages - advantages.mean()) / (advantages.std(unbiased=False) + 1e-7)
 
 
@@ -127,52 +127,47 @@ def ppo_update(
 ) -> dict[str, float]:
     """`update_epochs` passes over `num_minibatches` minibatches of whole env segments, one Adam step each.
 
-    Segments stay whole because the feature and dynamics losses need x_{t+1} (reference §2.6).
-    Loss = PPO loss + mean feature-space loss + mean dynamics loss, all weight 1. Returns the mean
-    of each term over every minibatch (the reference logs only the first, pre-update one).
+    Returns the mean of each loss term over every minibatch (the reference logs only the first,
+    pre-update one).
     """
-    e, t = rollout.num_envs, rollout.num_steps
-    envs_per_batch = e // cfg.num_minibatches
     sums: dict[str, float] = defaultdict(float)
     count = 0
     for _ in range(cfg.update_epochs):
-        order = torch.as_tensor(rng.permutation(e), device=rollout.actions.device)
-        for start in range(0, e, envs_per_batch):
-            idx = order[start : start + envs_per_batch]
-            m = len(idx)
-            x = agent.segment_inputs(rollout, idx)
-            actions = rollout.actions[idx].flatten()
-            with agent.autocast():
-                logits, values = agent.policy(x[: m * t])
-                if features is not None:
-                    enc = Encoding(features[0][idx].flatten(0, 1))
-                    enc_next = Encoding(features[1][idx].flatten(0, 1))
-                else:
-                    enc, enc_next = agent.encode(x, m, t)
-                aux = agent.features.aux_loss(enc, enc_next, actions, x[: m * t]).mean()
-                dynamics = agent.dynamics_error(enc.features, enc_next.features, actions).mean()
-            losses = ppo_losses(
-                logits.float(),
-                values.float(),
-                actions,
-                rollout.logp[idx].flatten(),
-                advantages[idx].flatten(),
-                returns[idx].flatten(),
-                cfg.clip_coef,
-            )
-            losses["aux"], losses["dynamics"] = aux.float(), dynamics
-            total = (
-                losses["policy"]
-                - cfg.ent_coef * losses["entropy"]
-                + cfg.vf_coef * losses["value"]
-                + losses["aux"]
-                + losses["dynamics"]
-            )
+        order = torch.as_tensor(rng.permutation(rollout.num_envs), device=rollout.actions.device)
+        envs_per_batch = rollout.num_envs // cfg.num_minibatches
+        for batch in rollout.minibatches(envs_per_batch, order, advantages, returns, features):
+            losses = minibatch_losses(agent, batch, cfg)
             optimizer.zero_grad(set_to_none=True)
-            total.backward()
+            losses["total"].backward()
             optimizer.step()
-            losses["total"] = total
             for key, value in losses.items():
                 sums[key] += value.item()
             count += 1
     return {key: value / count for key, value in sums.items()}
+
+
+def minibatch_losses(agent: Agent, batch: Segments, cfg: AgentConfig) -> dict[str, torch.Tensor]:
+    """One minibatch's PPO loss + mean feature loss + mean dynamics loss, all weight 1 (docs/authors-code.md §2.6).
+
+    The features of x_t and x_{t+1} are recomputed unless the feature space is frozen (random
+    features), in which case the reward pass's are reused.
+    """
+    assert batch.advantages is not None and batch.returns is not None
+    n = batch.num_envs * batch.num_steps
+    x = agent.obs_norm(batch.stacks)
+    with agent.autocast():
+        logits, values = agent.policy(x[:n])
+        if batch.features is not None:
+            enc, enc_next = Encoding(batch.features[0]), Encoding(batch.features[1])
+        else:
+            enc, enc_next = agent.encode(x, batch.num_envs, batch.num_steps)
+        aux = agent.features.aux_loss(enc, enc_next, batch.actions, x[:n]).mean()
+        dynamics = agent.dynamics_error(enc.features, enc_next.features, batch.actions).mean()
+    losses = ppo_losses(logits.float(), values.float(), batch.actions, batch.logp, batch.advantages, batch.returns,
+                        cfg.clip_coef)  # fmt: skip
+    losses["aux"], losses["dynamics"] = aux.float(), dynamics
+    losses["total"] = (
+        losses["policy"] - cfg.ent_coef * losses["entropy"] + cfg.vf_coef * losses["value"]
+        + losses["aux"] + losses["dynamics"]
+    )  # fmt: skip
+    return losses

@@ -1,4 +1,4 @@
-"""From a rollout to the reward PPO optimises (reference §2.2, §2.3).
+"""From a rollout to the reward PPO optimises (docs/authors-code.md §2.2, §2.3).
 
 After the rollout, with the pre-update networks: the intrinsic reward is the forward-dynamics error
 in feature space; it is mixed with the clipped game reward and divided by the running std of a
@@ -30,20 +30,20 @@ def intrinsic_reward(agent: Agent, rollout: Rollout) -> IntrinsicReward:
     chunk = max(1, SAMPLES_PER_CHUNK // t)
     keep = agent.features.reuse_features
     rewards, kept = [], []
-    total = total_sq = None
-    for lo in range(0, e, chunk):
-        hi = min(e, lo + chunk)
-        x = agent.segment_inputs(rollout, slice(lo, hi))
-        actions = rollout.actions[lo:hi].flatten()
+    total: torch.Tensor | None = None
+    total_sq: torch.Tensor | None = None
+    for seg in rollout.minibatches(chunk):
+        m = seg.num_envs
         with agent.autocast():
-            enc, enc_next = agent.encode(x, hi - lo, t)
-            rewards.append(agent.dynamics_error(enc.features, enc_next.features, actions).view(hi - lo, t))
+            enc, enc_next = agent.encode(agent.obs_norm(seg.stacks), m, t)
+            rewards.append(agent.dynamics_error(enc.features, enc_next.features, seg.actions).view(m, t))
         phi = enc.features.flatten(1).double()
         total = phi.sum(0) if total is None else total + phi.sum(0)
         total_sq = (phi * phi).sum(0) if total_sq is None else total_sq + (phi * phi).sum(0)
         if keep:
-            kept.append((enc.features.view(hi - lo, t, -1), enc_next.features.view(hi - lo, t, -1)))
+            kept.append((enc.features.view(m, t, -1), enc_next.features.view(m, t, -1)))
     n = e * t
+    assert total is not None and total_sq is not None  # e >= 1: at least one chunk
     variance = (total_sq / n - (total / n) ** 2).mean().item()
     features = None
     if keep:

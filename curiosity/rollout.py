@@ -1,4 +1,4 @@
-"""Rollout collection: num_envs x num_steps transitions with the current policy (reference §2.2).
+"""Rollout collection: num_envs x num_steps transitions with the current policy (docs/authors-code.md §2.2).
 
 Buffers are env-major, (num_envs, num_steps, ...), because minibatches are whole env segments.
 The final observation of a segment is kept (x_T) and becomes the first observation of the next
@@ -12,13 +12,33 @@ that is 1.9 GB instead of 7.4 GB.
 
 from __future__ import annotations
 
+import itertools
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import torch
 
 from curiosity.envs import VecEnv
 from curiosity.networks import sample_actions
+
+
+@dataclass
+class Segments:
+    """Whole env segments of a rollout: what the reward pass and the PPO losses consume.
+
+    Whole, because the feature and dynamics losses need x_{t+1} of every x_t. Per-step tensors are
+    flattened env-major, (m * T, ...); `stacks` is followed by each segment's last observation.
+    """
+
+    num_envs: int  # m
+    num_steps: int  # T
+    stacks: torch.Tensor  # (m * T + m, K, H, W) uint8: [x_{e,t} for e, t < T], then [x_{e,T} for e]
+    actions: torch.Tensor  # (m * T,) a_t
+    logp: torch.Tensor  # (m * T,) log pi(a_t | x_t) at collection time
+    advantages: torch.Tensor | None = None  # (m * T,), for the PPO losses
+    returns: torch.Tensor | None = None  # (m * T,)
+    features: tuple[torch.Tensor, torch.Tensor] | None = None  # cached (phi_t, phi_{t+1}), (m * T, ...) each
 
 
 @dataclass
@@ -63,6 +83,33 @@ class Rollout:
         index = self._frame_index(envs)
         return self.frames.flatten(0, 1)[torch.cat([index[:, :-1].flatten(0, 1), index[:, -1]])]
 
+    def minibatches(
+        self,
+        envs_per_batch: int,
+        order: torch.Tensor | None = None,
+        advantages: torch.Tensor | None = None,
+        returns: torch.Tensor | None = None,
+        features: tuple[torch.Tensor, torch.Tensor] | None = None,
+    ) -> Iterator[Segments]:
+        """The rollout as Segments of `envs_per_batch` envs (the last may hold fewer): in env order (the
+        reward pass's chunks), or in `order` (a permutation: the PPO epochs' minibatches). The (E, T, ...)
+        advantages, returns and cached features are cut along with them."""
+        e = self.num_envs
+        for lo in range(0, e, envs_per_batch):
+            envs = slice(lo, min(e, lo + envs_per_batch)) if order is None else order[lo : lo + envs_per_batch]
+            yield Segments(
+                num_envs=len(range(e)[envs]) if isinstance(envs, slice) else len(envs),
+                num_steps=self.num_steps,
+                stacks=self.segment_stacks(envs),
+                actions=self.actions[envs].flatten(),
+                logp=self.logp[envs].flatten(),
+                advantages=None if advantages is None else advantages[envs].flatten(),
+                returns=None if returns is None else returns[envs].flatten(),
+                features=None
+                if features is None
+                else (features[0][envs].flatten(0, 1), features[1][envs].flatten(0, 1)),
+            )
+
     def _frame_index(self, envs: torch.Tensor | slice) -> torch.Tensor:
         """(m, T + 1, K) row of each stack slot in frames.flatten(0, 1)."""
         dev = self.frames.device
@@ -84,7 +131,7 @@ class RolloutCollector:
         bounds = [0]
         for lump in self.lumps:
             bounds.append(bounds[-1] + lump.num_envs)
-        self.slices = [slice(lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:])]
+        self.slices = [slice(lo, hi) for lo, hi in itertools.pairwise(bounds)]
         self.num_envs = bounds[-1]
         self.observation_shape = self.lumps[0].observation_shape
         self.num_steps = num_steps

@@ -56,8 +56,9 @@ VOLATILE_KEYS = (
 # A key added since is hashed only when its value differs from its default, so adding an option
 # never re-keys (and so re-trains) the runs made before it. tests/test_config.py pins known keys.
 KEYED_SINCE_V1 = frozenset(
-    [f"agent.{k}" for k in ("clip_coef", "ent_coef", "ext_coeff", "gae_lambda", "gamma", "int_coeff", "lr", "name",
-                            "norm_adv", "norm_rew", "num_minibatches", "policy", "update_epochs", "use_dones", "vf_coef")]
+    [f"agent.{k}" for k in ("clip_coef", "ent_coef", "ext_coeff", "gae_lambda", "gamma", "int_coeff", "lr",
+                            "name", "norm_adv", "norm_rew", "num_minibatches", "policy", "update_epochs",
+                            "use_dones", "vf_coef")]
     + [f"env.{k}" for k in ("frame_skip", "game", "kind", "level", "max_episode_steps", "noop_max", "sticky_actions")]
     + [f"feat.{k}" for k in ("batchnorm", "dim", "kind", "layernorm", "spherical")]
     + [f"scale.{k}" for k in ("name", "num_envs", "num_steps", "obs_norm_steps", "total_steps")]
@@ -82,7 +83,7 @@ def _defaults(cfg: Config) -> dict:
     defaults = to_plain(type(cfg)())
     for f in dataclasses.fields(cfg):
         value = getattr(cfg, f.name)
-        if dataclasses.is_dataclass(value):
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
             defaults[f.name] = to_plain(type(value)())
     return defaults
 
@@ -110,7 +111,9 @@ def tracking_uri(cfg: TrackingConfig) -> str:
 
 
 # Also as Hydra writes overrides, with ':' escaped: http\://user\:password@host.
-_CREDENTIALS = re.compile(r"(?P<scheme>[A-Za-z][A-Za-z0-9+.-]*\\?://)(?P<user>[^:/@\s\\]*)(?P<sep>\\?:)(?P<secret>[^@\s]+)@")
+_CREDENTIALS = re.compile(
+    r"(?P<scheme>[A-Za-z][A-Za-z0-9+.-]*\\?://)(?P<user>[^:/@\s\\]*)(?P<sep>\\?:)(?P<secret>[^@\s]+)@"
+)
 _SECRET_PARAMS = re.compile(r"(?i)\b(?P<key>password|passwd|pwd|token|secret|api_key)=(?P<secret>[^&\s'\"]+)")
 
 

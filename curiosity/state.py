@@ -56,7 +56,13 @@ class TrainingState:
 
     @property
     def learning(self) -> bool:
-        return self.optimizer is not None
+        return self.learner() is not None
+
+    def learner(self) -> tuple[Agent, torch.optim.Optimizer, RewardNormalizer] | None:
+        """What PPO updates: the agent, its optimiser and the reward normaliser; None for the random agent."""
+        if not isinstance(self.agent, Agent) or self.optimizer is None or self.reward_norm is None:
+            return None
+        return self.agent, self.optimizer, self.reward_norm
 
     def state_dict(self) -> dict:
         state = {
@@ -67,11 +73,13 @@ class TrainingState:
             "rng": rng_state(self.rng),
             "curve": self.curve,
         }
-        if self.learning:
+        parts = self.learner()
+        if parts is not None:
+            agent, optimizer, reward_norm = parts
             state |= {
-                "agent": self.agent.state_dict(),
-                "optimizer": self.optimizer.state_dict(),
-                "reward_norm": self.reward_norm.state_dict(),
+                "agent": agent.state_dict(),
+                "optimizer": optimizer.state_dict(),
+                "reward_norm": reward_norm.state_dict(),
             }
         return state
 
@@ -80,10 +88,12 @@ class TrainingState:
         return copy.deepcopy(self.state_dict())
 
     def load_state_dict(self, state: dict, device: torch.device) -> None:
-        if self.learning:
-            self.agent.load_state_dict(state["agent"])
-            self.optimizer.load_state_dict(state["optimizer"])
-            self.reward_norm.load_state_dict(state["reward_norm"], device)
+        parts = self.learner()
+        if parts is not None:
+            agent, optimizer, reward_norm = parts
+            agent.load_state_dict(state["agent"])
+            optimizer.load_state_dict(state["optimizer"])
+            reward_norm.load_state_dict(state["reward_norm"], device)
         self.episodes.load_state_dict(state["episodes"])
         restore_rng(state["rng"], self.rng)
         self.update, self.elapsed_s, self.curve = state["update"], state["elapsed_s"], list(state["curve"])

@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import math
 import os
 import sys
 import time
@@ -20,11 +21,11 @@ from typing import Any
 
 from hydra.core.hydra_config import HydraConfig
 from hydra.experimental.callback import Callback
-from hydra.types import RunMode
 from mlflow import MlflowClient
 from omegaconf import DictConfig, OmegaConf
 
 from curiosity.config import Config, ConfigError, PolicyKind, TrackingConfig
+from curiosity.cores import available_cores, cpu_share, is_multirun
 from curiosity.schema import IS_SWEEP_TAG, SWEEP_KEY_TAG, SWEEP_TAG, VOLATILE_KEYS, redact, run_key, tracking_uri
 from curiosity.tracking import PARENT_RUN_ENV, git_sha, lookup_state, prepare_experiment
 
@@ -33,41 +34,9 @@ log = logging.getLogger(__name__)
 OUTCOME_FILE = "outcome.json"
 PARENT_FILE = "mlflow_parent_run_id"
 
-
-def available_cores() -> int:
-    """Cores this process may use: its affinity, or its SLURM allocation when SLURM does not pin CPUs."""
-    cores = len(os.sched_getaffinity(0))
-    slurm = os.environ.get("SLURM_CPUS_PER_TASK")
-    return min(cores, int(slurm)) if slurm and slurm.isdigit() else cores
-
-
-def is_multirun() -> bool:
-    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
-
-
-def cpu_share(launcher: DictConfig, cores: int) -> int:
-    """How many of this machine's cores one job of the sweep may use, given how the launcher runs jobs."""
-    target = str(launcher.get("_target_", ""))
-    if "joblib" in target:  # n_jobs at once; -1 is every core, -2 all but one, ...
-        n = int(launcher.get("n_jobs", -1))
-        if n == 0 or cores + 1 + n < 1:
-            raise ConfigError(f"hydra.launcher.n_jobs={n}; valid: a positive count, or -1 (every core) to -{cores}")
-        return max(1, cores // max(1, cores + 1 + n if n < 0 else n))
-    if "ray" in target.lower():  # Ray schedules by the task's num_cpus (1 unless set)
-        return max(1, int(OmegaConf.select(launcher, "ray.remote.num_cpus") or 1))
-    if "submitit" in target:  # SLURM gives each job its allocation; submitit_local runs every job at once
-        return max(1, int(launcher.get("cpus_per_task") or 1)) if "Local" in target else cores
-    return cores  # the basic launcher runs one job at a time
-
-
-def share_machine(cfg: Config, cores: int) -> Config:
-    """Resolve threads=0 and env_workers=-1 so parallel jobs split the cores instead of oversubscribing."""
-    share = cpu_share(HydraConfig.get().launcher, cores) if is_multirun() else cores
-    if cfg.threads == 0:
-        cfg.threads = share
-    if cfg.env_workers < 0:
-        cfg.env_workers = min(cfg.scale.num_envs, share)
-    return cfg
+# ${pid:} in conf/config.yaml's output directories: two launches in the same second (Hydra's
+# default names) must not share one. Cached, and Hydra copies the cache into every job's config.
+OmegaConf.register_new_resolver("pid", os.getpid, use_cache=True, replace=True)
 
 
 def describe(cfg: Config) -> str:
@@ -131,10 +100,24 @@ def scrub_hydra_files() -> None:
             pass
 
 
+def describe_sweep(config: DictConfig) -> str:
+    """The parent run's description on the dashboard: the command, the grid and how many jobs it makes."""
+    grid = {k: [v.strip() for v in str(vals).split(",")] for k, vals in _params(config).items()}
+    for override in config.hydra.overrides.task:
+        key, _, value = override.partition("=")
+        if "," in value:
+            grid[key] = [v.strip() for v in value.split(",")]
+    jobs = math.prod(len(values) for values in grid.values())
+    lines = [f"Sweep `{config.hydra.job.config_name}`: `python run.py -m {' '.join(config.hydra.overrides.task)}`", ""]
+    lines += [f"- **{key}**: {', '.join(values)}" for key, values in grid.items()]
+    lines += ["", f"{jobs} jobs. Its runs are this run's children (`tags.mlflow.parentRunId`)."]
+    return "\n".join(lines)
+
+
 def _params(config: DictConfig) -> dict:
     """The sweeper params set by configs (env=atari48, a sweep file), as plain strings."""
     params = config.hydra.sweeper.get("params")
-    return {} if params is None else OmegaConf.to_container(params, resolve=True)
+    return {} if params is None else dict(OmegaConf.to_container(params, resolve=True))  # type: ignore[arg-type]
 
 
 def sweep_key(config: DictConfig) -> str:
@@ -166,7 +149,7 @@ class SweepCallback(Callback):
             log.exception("could not create the sweep's MLflow parent run; the jobs will run without one")
 
     def _create_parent(self, config: DictConfig) -> None:
-        uri = tracking_uri(TrackingConfig(**OmegaConf.to_container(config.tracking, resolve=True)))
+        uri = tracking_uri(TrackingConfig(**OmegaConf.to_container(config.tracking, resolve=True)))  # type: ignore[arg-type]
         experiment_id = prepare_experiment(uri, config.tracking.experiment)  # creates a fresh SQLite store once
         client = MlflowClient(uri)
         key = sweep_key(config)
@@ -183,9 +166,12 @@ class SweepCallback(Callback):
                 "overrides": redact(" ".join(config.hydra.overrides.task))[:5000],
                 "sweeper_params": redact(json.dumps(_params(config)))[:5000],
                 "git_sha": git_sha(),
+                "mlflow.note.content": redact(describe_sweep(config)),  # the dashboard's run description
             }
             run = client.create_run(experiment_id, run_name=name, tags=tags)
-            client.set_terminated(run.info.run_id, "FINISHED")  # nothing depends on on_multirun_end, which a crash skips
+            client.set_terminated(
+                run.info.run_id, "FINISHED"
+            )  # nothing depends on on_multirun_end, which a crash skips
             # Two launches of one sweep at once: both created a parent; the earliest is the sweep's, the other goes.
             time.sleep(0.5)
             first = min(client.search_runs([experiment_id], query), key=lambda r: (r.info.start_time, r.info.run_id))
@@ -205,8 +191,10 @@ class SweepCallback(Callback):
             counts[outcome["status"]] = counts.get(outcome["status"], 0) + 1
         summary = ", ".join(f"{n} {status}" for status, n in sorted(counts.items()))
         print(f"sweep: {len(outcomes)} jobs: {summary}", flush=True)
-        failed = sorted((o for o in outcomes if o["status"] == "failed"), key=lambda o: o["job"])
+        # An outage cell is not lost (its state is on local disk) but the sweep is not done either.
+        failed = sorted((o for o in outcomes if o["status"] in ("failed", "outage")), key=lambda o: o["job"])
         for outcome in failed:
-            print(f"  FAILED job {outcome['job']} [{' '.join(outcome['overrides'])}]: {outcome['error']}", flush=True)
+            label = "FAILED" if outcome["status"] == "failed" else "STORE DOWN"
+            print(f"  {label} job {outcome['job']} [{' '.join(outcome['overrides'])}]: {outcome['error']}", flush=True)
         if failed:
-            raise SystemExit(f"{len(failed)} of {len(outcomes)} jobs failed (tracebacks in their outcome.json)")
+            raise SystemExit(f"{len(failed)} of {len(outcomes)} jobs did not finish (details in their outcome.json)")

@@ -20,10 +20,12 @@ import tempfile
 import threading
 import time
 import uuid
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import mlflow
+import requests
 from mlflow import MlflowClient
 from mlflow.entities import Metric, Param, RunTag
 from mlflow.exceptions import MlflowException
@@ -59,6 +61,7 @@ os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")  # checkp
 # store and run id ourselves (redacted).
 os.environ.setdefault("MLFLOW_SUPPRESS_PRINTING_URL_TO_STDOUT", "true")
 PARENT_RUN_ENV = "CURIOSITY_PARENT_RUN_ID"  # set by the sweep callback: the sweep's parent run
+EXPERIMENT_TAGS = {"mlflow.experimentKind": "custom_model_development"}  # MLflow 3: model training, not GenAI
 LEASE_CONFIRM_S = 0.5  # two launches that write the lease at once both read it back after this; one wins
 
 _record_factory = logging.getLogRecordFactory()
@@ -91,11 +94,30 @@ class Diverged(RuntimeError):
     """A quantity that must be finite is not: the run stops FAILED at that update, its last good checkpoint kept."""
 
 
+class TrackingOutage(RuntimeError):
+    """The tracking store stayed unreachable past tracking.outage_minutes: the newest state is on local disk."""
+
+
 class Preempted(BaseException):
     """SIGTERM (a scheduler's preemption or time limit): checkpoint, mark the run resumable (KILLED), exit.
 
     A BaseException, like KeyboardInterrupt, so that no `except Exception` on the way swallows it.
+    `requeue`, set when submitit asked for a requeue (SIGUSR2), is submitit's own signal handler:
+    called once the checkpoint is saved, it requeues the SLURM job, which then resumes the run.
     """
+
+    requeue: Callable | None = None
+
+
+def store_reachable(uri: str, client: MlflowClient | None = None) -> bool:
+    """One cheap request, without MLflow's retries: a server's /health, or any read from a database store."""
+    try:
+        if uri.startswith(("http://", "https://")):
+            return requests.get(uri.rstrip("/") + "/health", timeout=5).status_code < 500  # 401 from a proxy: up
+        (client or MlflowClient(uri)).search_experiments(max_results=1)
+        return True
+    except Exception:
+        return False
 
 
 def sqlite_path(uri: str) -> Path | None:
@@ -141,7 +163,8 @@ def prepare_experiment(uri: str, experiment: str) -> str:
         db = sqlite_path(uri)
         location = (db.parent / "mlruns" / experiment).as_uri() if db else None
         try:
-            return client.create_experiment(experiment, artifact_location=location)
+            # Without the kind, MLflow 3's UI opens an experiment as a GenAI one (a tracing wizard).
+            return client.create_experiment(experiment, artifact_location=location, tags=EXPERIMENT_TAGS)
         except MlflowException as err:
             exp = client.get_experiment_by_name(experiment)
             if exp is None:
@@ -183,8 +206,15 @@ def lookup_state(uri: str, experiment: str, run_key: str) -> str:
     if db is not None and not db.exists():
         return "new"
     client = MlflowClient(uri)
-    exp = client.get_experiment_by_name(experiment)
-    return "new" if exp is None else find_run(client, exp.experiment_id, run_key)[0]
+    try:
+        exp = client.get_experiment_by_name(experiment)
+        return "new" if exp is None else find_run(client, exp.experiment_id, run_key)[0]
+    except Exception as err:
+        if store_reachable(uri, client):
+            raise
+        raise TrackingOutage(
+            f"the tracking store {uri} is unreachable ({str(err).splitlines()[0][:300]}); nothing was started"
+        ) from err
 
 
 def _pid_alive(pid: int) -> bool:
@@ -288,7 +318,7 @@ def load_checkpoint(
     tags = client.get_run(run_id).data.tags
     candidates = [(tags.get(CHECKPOINT_TAG), tags.get(CHECKPOINT_SHA_TAG))]
     candidates.append((tags.get(PREVIOUS_CHECKPOINT_TAG), tags.get(PREVIOUS_SHA_TAG)))
-    problems = []
+    problems: list[str] = []
     for path, sha in candidates:
         if not path:
             continue
@@ -377,7 +407,9 @@ class Tracker:
         first = min(runs, key=lambda r: (r.info.start_time, r.info.run_id))
         if first.info.run_id != run.info.run_id:
             self.client.delete_run(run.info.run_id)
-            raise RunInProgress(f"run_key {self.run_key} was created at the same moment by another launch ({first.info.run_id})")
+            raise RunInProgress(
+                f"run_key {self.run_key} was created at the same moment by another launch ({first.info.run_id})"
+            )
 
     def __enter__(self):
         return self
@@ -385,14 +417,22 @@ class Tracker:
     def __exit__(self, exc_type, exc, tb):
         try:
             if not self._done:
-                interrupted = exc_type is not None and not issubclass(exc_type, Exception)
+                resumable = exc_type is not None and (
+                    not issubclass(exc_type, Exception) or issubclass(exc_type, TrackingOutage)
+                )
                 if exc is not None:
                     reason = redact(f"{exc_type.__name__}: {exc}")[:5000]
-                    self.set_tags({STOP_REASON_TAG if interrupted else ERROR_TAG: reason})
-                self.client.set_terminated(self.run_id, "KILLED" if interrupted or exc is None else "FAILED")
+                    self.set_tags({STOP_REASON_TAG if resumable else ERROR_TAG: reason})
+                self.client.set_terminated(self.run_id, "KILLED" if resumable or exc is None else "FAILED")
+        except Exception as err:  # the store is down: the original error is the one to report
+            log.error("could not record the end of run %s (%s); it reads RUNNING until it is launched again",
+                      self.run_id, str(err).splitlines()[0][:300])  # fmt: skip
         finally:
             self._exit_stack.close()
         return False
+
+    def reachable(self) -> bool:
+        return store_reachable(self.uri, self.client)
 
     def finish(self) -> None:
         tags = self.client.get_run(self.run_id).data.tags

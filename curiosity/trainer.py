@@ -21,13 +21,14 @@ from omegaconf import OmegaConf
 from tqdm import tqdm
 
 from curiosity.config import Config, PolicyKind, flatten, to_plain
+from curiosity.cores import available_cores
 from curiosity.envs import env_fn, env_label, make_vec_env
 from curiosity.finetune import initial_weights
 from curiosity.ppo import learn
 from curiosity.rollout import RolloutCollector
+from curiosity.saver import Saver, Spool, newest_checkpoint
 from curiosity.schema import CONFIG_ARTIFACT, MUST_BE_FINITE, VIDEO_ARTIFACT, redact, run_key, tracking_uri
 from curiosity.state import TrainingState, build_state
-from curiosity.sweep import available_cores
 from curiosity.tracking import Diverged, Preempted, RunInProgress, Tracker, git_sha, lookup_state
 from curiosity.video import record_video
 
@@ -76,12 +77,14 @@ def train(cfg: Config, parent_run_id: str | None = None) -> str:
         log.info("dashboard: mlflow ui --backend-store-uri %s", tracker.uri)
         if tracker.state == "finished":
             return "already finished"
-        ckpt = tracker.load_checkpoint(lambda p: torch.load(p, map_location="cpu", weights_only=True))
+        ckpt = newest_checkpoint(tracker, Spool(cfg.tracking.spool_dir, tracker.run_id))
         if ckpt is not None:
             state.load_state_dict(ckpt, device)
             last = tracker.last_logged_step()  # rows saved with the checkpoint but not yet in MLflow
             tracker.log_rows([row for row in state.curve if row["step"] > last])
-            log.info("resumed from update %d (%d agent steps)", state.update, state.curve[-1]["step"] if state.curve else 0)
+            log.info(
+                "resumed from update %d (%d agent steps)", state.update, state.curve[-1]["step"] if state.curve else 0
+            )
         else:
             if not fresh:  # the run died before its first checkpoint: start it afresh
                 state = build_state(cfg, obs_shape, num_actions, device, obs_stats=True, init=init)
@@ -116,7 +119,7 @@ def run_loop(cfg: Config, state: TrainingState, tracker: Tracker, device: torch.
     seeds = env_seeds(cfg.seed, state.update, cfg.scale.num_envs)
     lumps = [make_vec_env(cfg.env, [int(s) for s in part], cfg.env_workers)
              for part in np.array_split(seeds, cfg.env_lumps)]  # fmt: skip
-    saver = Saver(tracker, state, cfg.checkpoint_minutes)
+    saver = Saver(tracker, state, cfg)
     bar = progress_bar(cfg, state.update * batch, num_updates * batch)
     try:
         collector = RolloutCollector(lumps, cfg.scale.num_steps, device)
@@ -124,19 +127,22 @@ def run_loop(cfg: Config, state: TrainingState, tracker: Tracker, device: torch.
             start = time.perf_counter()
             rollout = collector.collect(state.agent)
             rollout_s = time.perf_counter() - start
-            metrics = learn(state.agent, state.optimizer, state.reward_norm, rollout, cfg.agent, state.rng) if state.learning else {}
+            parts = state.learner()
+            metrics = learn(*parts, rollout, cfg.agent, state.rng) if parts else {}
             seconds = time.perf_counter() - start
             check_finite(state, metrics, update)
             state.update, state.elapsed_s = update, state.elapsed_s + seconds
             steps = update * batch
             row = {"update": update, "step": steps, "frames": steps * getattr(cfg.env, "frame_skip", 1),
                    "time_s": state.elapsed_s, **state.episodes.add(rollout.episodes), **metrics,
-                   "perf/sps": batch / seconds, "perf/rollout_s": rollout_s, "perf/env_s": rollout.env_seconds}  # fmt: skip
+                   "perf/sps": batch / seconds, "perf/rollout_s": rollout_s,
+                   "perf/env_s": rollout.env_seconds}  # fmt: skip
             state.curve.append(row)
             saver.completed(final=update == num_updates)
             report(bar, row, batch)
             if tracker.lease is not None and tracker.lease.lost:
                 raise RunInProgress(tracker.lease.lost)
+        saver.wait_for_store()
     except BaseException:
         saver.save_last_good()
         raise
@@ -144,40 +150,6 @@ def run_loop(cfg: Config, state: TrainingState, tracker: Tracker, device: torch.
         bar.close()
         for envs in lumps:
             envs.close()
-
-
-class Saver:
-    """When to checkpoint, and what: the state as of the last completed update."""
-
-    def __init__(self, tracker: Tracker, state: TrainingState, minutes: float):
-        self.tracker, self.state, self.seconds = tracker, state, minutes * 60
-        self.last_good: dict | None = None
-        self.saved_update, self.flushed_step = state.update, state.curve[-1]["step"] if state.curve else -1
-        self.last_save = time.monotonic()
-
-    def completed(self, final: bool) -> None:
-        self.last_good = self.state.snapshot()
-        if final or time.monotonic() - self.last_save >= self.seconds:
-            self.save(self.last_good)
-
-    def save(self, snapshot: dict) -> None:
-        tracker = self.tracker
-        ckpt = {**snapshot, "run_key": tracker.run_key, "run_id": tracker.run_id}
-        tracker.save_checkpoint(lambda path: torch.save(ckpt, path), snapshot["update"])
-        rows = snapshot["curve"]
-        tracker.log_rows([row for row in rows if row["step"] > self.flushed_step])
-        tracker.log_curve(rows)
-        self.saved_update, self.flushed_step = snapshot["update"], rows[-1]["step"] if rows else self.flushed_step
-        self.last_save = time.monotonic()
-
-    def save_last_good(self) -> None:
-        if self.last_good is None or self.last_good["update"] <= self.saved_update:
-            return
-        try:
-            self.save(self.last_good)
-            log.info("saved the checkpoint of update %d before stopping", self.last_good["update"])
-        except Exception as err:  # e.g. the tracking store is unreachable: the previous checkpoint stays
-            log.error("could not save the checkpoint of update %d: %s", self.last_good["update"], err)
 
 
 def check_finite(state: TrainingState, metrics: dict[str, float], update: int) -> None:
@@ -195,28 +167,49 @@ def check_finite(state: TrainingState, metrics: dict[str, float], update: int) -
 
 
 class preemption_signals:
-    """SIGTERM raises Preempted in the main thread (SIGINT already raises KeyboardInterrupt)."""
+    """SIGTERM raises Preempted in the main thread (SIGINT already raises KeyboardInterrupt).
+
+    Under submitit, SIGUSR2 means "requeue me" (a time limit near, or a preemption, which sends
+    SIGTERM first), and submitit's handler requeues the job and exits at once, wherever the trainer
+    is. So SIGUSR2 raises Preempted too, and when it came, the exception carries submitit's handler
+    for run.py to call once the checkpoint is saved. A SIGTERM alone (scancel) stops without a
+    requeue. Signals after the first are noted, not raised: the checkpoint must get written.
+    """
 
     def __enter__(self):
-        self.previous = None
-        if threading.current_thread() is threading.main_thread():
-            self.previous = signal.signal(signal.SIGTERM, self._raise)
+        self.previous: dict[int, object] = {}
+        self.requeue_requested = False
+        if threading.current_thread() is not threading.main_thread():
+            return self
+        usr2 = signal.getsignal(signal.SIGUSR2)
+        self.submitit = usr2 if callable(usr2) and "submitit" in getattr(usr2, "__module__", "") else None
+        for signum in (signal.SIGTERM, signal.SIGUSR2) if self.submitit else (signal.SIGTERM,):
+            self.previous[signum] = signal.signal(signum, self._raise)
         return self
 
-    @staticmethod
-    def _raise(signum, frame):
+    def _raise(self, signum, frame):
+        self.requeue_requested |= signum == signal.SIGUSR2
+        for other in self.previous:
+            signal.signal(other, self._note)
         raise Preempted(f"{signal.Signals(signum).name}: preempted; resumable from its last checkpoint")
 
-    def __exit__(self, *exc):
-        if self.previous is not None:
-            signal.signal(signal.SIGTERM, self.previous)
+    def _note(self, signum, frame):
+        self.requeue_requested |= signum == signal.SIGUSR2
+
+    def __exit__(self, exc_type, exc, tb):
+        for signum, previous in self.previous.items():
+            signal.signal(signum, previous)
+        if isinstance(exc, Preempted) and self.requeue_requested:
+            exc.requeue = self.submitit
         return False
 
 
 def log_video(cfg: Config, state: TrainingState, tracker: Tracker, device: torch.device) -> None:
+    parts = state.learner()
+    assert parts is not None, "only a learning agent is filmed"
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / Path(VIDEO_ARTIFACT).name
-        info = record_video(state.agent, cfg.env, path, cfg.video.max_steps, cfg.seed, device)
+        info = record_video(parts[0], cfg.env, path, cfg.video.max_steps, cfg.seed, device)
         tracker.log_artifact(path, str(Path(VIDEO_ARTIFACT).parent))
     log.info("gameplay video: %d steps, return %.1f (artifact %s)", info["steps"], info["return"], VIDEO_ARTIFACT)
 

@@ -83,13 +83,13 @@ def postgres():
 
 
 @contextlib.contextmanager
-def mlflow_server(backend_uri: str, artifacts: Path):
-    """`mlflow server` on 127.0.0.1 with proxied artifacts; yields its http URI."""
-    port = free_port()
+def mlflow_server(backend_uri: str, artifacts: Path, port: int | None = None):
+    """`mlflow server` on 127.0.0.1 (on `port`, to restart one) with proxied artifacts; yields its http URI."""
+    port = port or free_port()
     mlflow = Path(sys.executable).with_name("mlflow")
     cmd = [str(mlflow), "server", "--backend-store-uri", backend_uri, "--serve-artifacts"]
     cmd += ["--artifacts-destination", str(artifacts), "--host", "127.0.0.1", "--port", str(port), "--workers", "2"]
-    log = open(artifacts.parent / "mlflow-server.log", "w")
+    log = open(artifacts.parent / "mlflow-server.log", "a")
     env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"}
     proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
     uri = f"http://127.0.0.1:{port}"

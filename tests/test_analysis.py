@@ -1,7 +1,6 @@
 """The analysis package on real MLflow stores: synthetic curves of known values, logged through the
 project's own tracking code, and every table number checked against hand-computed values."""
 
-import json
 import math
 import os
 
@@ -17,10 +16,11 @@ from analysis import figures, stats, tables
 from analysis.__main__ import main as analysis_main
 from analysis.load import load_study
 from analysis.report import build, log_to_parents
-from curiosity.config import TrackingConfig, flatten, to_plain, validate
+from curiosity.config import TrackingConfig, flatten, to_plain
 from curiosity.schema import run_key
 from curiosity.sweep import SweepCallback
 from curiosity.tracking import PARENT_RUN_ENV, Tracker
+from curiosity.validation import validate
 from tests.conftest import CONF, cli
 
 # -- the statistics, by hand -----------------------------------------------------------------------
@@ -47,7 +47,9 @@ def test_iqm_drops_a_quarter_at_each_end():
 def test_stratified_bootstrap_resamples_within_games():
     point, low, high = stats.stratified_bootstrap_ci({"a": np.array([1.0, 1.0]), "b": np.array([5.0, 5.0])}, reps=200)
     assert (point, low, high) == (3.0, 3.0, 3.0)  # each game keeps its own runs: no variation possible
-    point, low, high = stats.stratified_bootstrap_ci({"a": np.array([0.0, 1.0]), "b": np.array([0.0, 1.0])}, np.mean, reps=4000)
+    point, low, high = stats.stratified_bootstrap_ci(
+        {"a": np.array([0.0, 1.0]), "b": np.array([0.0, 1.0])}, np.mean, reps=4000
+    )
     assert point == 0.5 and low == 0.0 and high == 1.0  # 4 draws of {0,1}: mean in {0, .25, .5, .75, 1}
 
 
@@ -109,7 +111,9 @@ def make_parent(uri, overrides, params, tmp_path):
 
 
 def log_run(compose_cfg, uri, game, agent, feat, seed, values, parent=None, status="FINISHED", extra=()):
-    cfg = validate(compose_cfg([f"env.game={game}", f"agent={agent}", f"feat={feat}", f"seed={seed}", "scale=smoke", *extra]))
+    cfg = validate(
+        compose_cfg([f"env.game={game}", f"agent={agent}", f"feat={feat}", f"seed={seed}", "scale=smoke", *extra])
+    )
     cfg.tracking = TrackingConfig(uri=uri)
     learning = agent != "random"
     tags = {"env": game, "env_family": "atari", "feat": feat if learning else "none", "agent": agent,
@@ -119,7 +123,7 @@ def log_run(compose_cfg, uri, game, agent, feat, seed, values, parent=None, stat
         tracker.log_params(flatten(to_plain(cfg)))
         rows = [{"update": i + 1, "step": s, "frames": 4 * s, "time_s": float(i), "ext/return_mean": v,
                  "ext/return_best": v + 1.0, "ext/length_mean": 10.0 * v, "perf/sps": 1.0}
-                for i, (s, v) in enumerate(zip(STEPS, values))]  # fmt: skip
+                for i, (s, v) in enumerate(zip(STEPS, values, strict=True))]  # fmt: skip
         tracker.log_rows(rows)
         tracker.log_curve(rows)
         if status == "FINISHED":
@@ -312,7 +316,9 @@ def test_report_and_logging_to_the_parent_run(study_store, tmp_path):
     paths = build(study, tmp_path / "report", reps=100)
     names = {p.name for p in paths["tables"]}
     assert {"final_returns.csv", "win_rates.csv", "idf_vs_rf.csv", "extrinsic_vs_intrinsic.csv", "iqm.csv"} <= names
-    assert {"returns.png", "returns.pdf", "best_returns.png", "episode_lengths.png", "iqm.png"} <= {p.name for p in paths["figures"]}
+    assert {"returns.png", "returns.pdf", "best_returns.png", "episode_lengths.png", "iqm.png"} <= {
+        p.name for p in paths["figures"]
+    }
     page = (tmp_path / "report" / "report.md").read_text()
     assert "| rf | 1/2 (50%) | 1/2 (50%) |" in page and "![returns](returns.png)" in page
     assert log_to_parents(study, tmp_path / "report") == [parent.info.run_id]

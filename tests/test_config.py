@@ -2,13 +2,15 @@
 
 import dataclasses
 import itertools
+import re
 
 import pytest
 from hydra.errors import ConfigCompositionException
 from omegaconf.errors import ValidationError
 
-from curiosity.config import AgentConfig, Config, ConfigError, Feat, validate
+from curiosity.config import AgentConfig, Config, ConfigError, Feat
 from curiosity.schema import run_key
+from curiosity.validation import validate
 from tests.conftest import CONF, cli
 
 ENVS = sorted(p.stem for p in (CONF / "env").glob("*.yaml"))
@@ -54,7 +56,7 @@ def test_scale_presets_override_the_main_config(compose_cfg):
 def test_unknown_group_option_lists_choices(compose_cfg):
     with pytest.raises(ConfigCompositionException, match="Could not find 'feat/icm'") as err:
         compose_cfg(["feat=icm"])
-    assert "idf" in str(err.value.__cause__ or err.value) or "Available options" in str(err.value)
+    assert re.search(r"Available options in 'feat':(\s+\w+)*\s+idf\b", str(err.value)), str(err.value)
 
 
 def test_unknown_env_option(compose_cfg):

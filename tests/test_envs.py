@@ -1,4 +1,4 @@
-"""Wrapper and vector-env semantics (reference §2.2, §5.1): same-step reset, raw returns, caps, max-pool."""
+"""Wrapper and vector-env semantics (docs/authors-code.md §2.2, §5.1): same-step reset, raw returns, caps, max-pool."""
 
 import functools
 
@@ -154,20 +154,23 @@ def test_atari_episode_cap_and_montezuma_rooms():
 
 
 def test_atari_returns_are_unclipped():
-    # Breakout bricks are worth 1, 4 or 7 points; a random agent's episode has a raw (unclipped) sum.
-    with make_vec_env(AtariConfig(game="Breakout", max_episode_steps=200), seeds=list(range(4)), num_workers=0) as venv:
+    # Space Invaders pays 5 to 30 points an alien: step rewards above 1 reach the agent as they are
+    # (clipping happens only in the training reward), and each episode's return is their raw sum.
+    cfg = AtariConfig(game="SpaceInvaders", max_episode_steps=200)
+    with make_vec_env(cfg, seeds=list(range(4)), num_workers=0) as venv:
         venv.reset()
         rng = np.random.default_rng(0)
         running = np.zeros(4)
-        checked = 0
+        checked, largest = 0, 0.0
         for _ in range(402):
-            _, rewards, dones, finished = venv.step(rng.integers(0, 4, 4))
+            _, rewards, dones, finished = venv.step(rng.integers(0, venv.num_actions, 4))
             running += rewards
+            largest = max(largest, float(rewards.max()))
             for ep in finished:
                 assert ep["return"] == running[ep["env"]]
                 checked += 1
             running[dones] = 0
-    assert checked >= 4
+    assert checked >= 4 and largest > 1
 
 
 def test_every_game_name_is_validated():

@@ -1,10 +1,12 @@
 """Faults a cluster produces, each injected for real: a NaN, a crashed env, a damaged checkpoint,
-SIGTERM and SIGINT, a second trainer, a password in the tracking URI, and input that cannot train."""
+SIGTERM and SIGINT, a second trainer, a tracking server that goes down, a password in the tracking
+URI, and input that cannot train."""
 
 from __future__ import annotations
 
 import dataclasses
 import glob
+import json
 import logging
 import os
 import re
@@ -19,7 +21,7 @@ import pytest
 import torch
 from mlflow import MlflowClient
 
-from curiosity.config import ConfigError, validate
+from curiosity.config import ConfigError
 from curiosity.envs import FAMILIES
 from curiosity.schema import (
     CHECKPOINT_SHA_TAG,
@@ -32,9 +34,10 @@ from curiosity.schema import (
 )
 from curiosity.tracking import CheckpointError, Diverged, Lease, RunInProgress, load_checkpoint
 from curiosity.trainer import train
+from curiosity.validation import validate
 from tests.conftest import ROOT, cli
 from tests.fault_envs import FaultyAtariConfig
-from tests.services import mlflow_server, postgres
+from tests.services import free_port, mlflow_server, postgres, slurm_cluster, wait_for
 
 pytestmark = pytest.mark.slow
 
@@ -76,8 +79,9 @@ def artifact_file(run, tag: str) -> Path:
 
 def test_a_nan_reward_stops_the_run_failed_at_that_update_with_the_last_good_checkpoint(faulty, store):
     # 8 envs x 16 steps an update: the reward turns NaN on each env's 41st step, inside update 3.
-    cfg = faulty(["agent=ext_int", "scale.total_steps=768", "scale.obs_norm_steps=30", "checkpoint_minutes=60"],
-                 nan_after=40)
+    cfg = faulty(
+        ["agent=ext_int", "scale.total_steps=768", "scale.obs_norm_steps=30", "checkpoint_minutes=60"], nan_after=40
+    )
     with pytest.raises(Diverged, match=r"diverged at update 3: int/reward_mean=nan|diverged at update 3: .*loss/"):
         train(cfg)
     client, run = only_run(store)
@@ -116,8 +120,10 @@ def test_nan_metrics_are_logged_as_nan(tmp_path, store):
         ("device=tpu", r"device='tpu'; valid: auto, cpu, cuda"),
         ("tracking.uri=ftp://host/store", r"tracking.uri has an unknown scheme 'ftp'; valid: sqlite://, http://"),
         ("init_from=/nowhere/ckpt.pt", r"init_from='/nowhere/ckpt.pt': no such checkpoint file"),
-        ("scale.num_envs=4000000 scale.total_steps=64000000",
-         r"scale.num_envs=4000000 x scale.num_steps=16 needs at least \d+\.\d GiB"),
+        (
+            "scale.num_envs=4000000 scale.total_steps=64000000",
+            r"scale.num_envs=4000000 x scale.num_steps=16 needs at least \d+\.\d GiB",
+        ),
     ],
 )
 def test_input_that_cannot_train_fails_in_validation(compose_cfg, override, match):
@@ -192,7 +198,9 @@ def test_no_usable_checkpoint_is_a_one_line_error_and_a_foreign_one_is_refused(f
     a, b = sorted(client.search_runs([client.get_experiment_by_name("curiosity").experiment_id]),
                   key=lambda r: r.data.tags["seed"])  # fmt: skip
     # Another run's checkpoint put in place of b's newest (as a store without hashes would let pass).
-    artifact_file(b, b.data.tags[CHECKPOINT_TAG]).write_bytes(artifact_file(a, a.data.tags[CHECKPOINT_TAG]).read_bytes())
+    artifact_file(b, b.data.tags[CHECKPOINT_TAG]).write_bytes(
+        artifact_file(a, a.data.tags[CHECKPOINT_TAG]).read_bytes()
+    )
     client.delete_tag(b.info.run_id, CHECKPOINT_SHA_TAG)
     expect = {"run_key": b.data.tags["run_key"], "run_id": b.info.run_id}
     uri = store
@@ -243,6 +251,43 @@ def test_a_signal_checkpoints_within_seconds_and_the_rerun_resumes(tmp_path, sto
     assert steps_of(client, run.info.run_id) == [128 * k for k in range(1, 13)]
 
 
+def test_submitit_requeues_a_preempted_slurm_job_which_resumes_from_its_checkpoint(tmp_path, store):
+    sweep = tmp_path / "sweep"
+    args = ["-m", "scale=smoke", "scale.total_steps=1536", "checkpoint_minutes=60", "progress=false",
+            "hydra/launcher=submitit_slurm", "hydra.launcher.partition=test", "hydra.launcher.cpus_per_task=1",
+            "hydra.launcher.mem_gb=2", "hydra.launcher.timeout_min=60", f"hydra.sweep.dir={sweep}"]  # fmt: skip
+    with slurm_cluster() as env:
+        sweep_proc = subprocess.Popen([sys.executable, str(ROOT / "run.py"), *args], cwd=tmp_path, text=True,
+                                      env={**env, "MLFLOW_TRACKING_URI": store, "HYDRA_FULL_ERROR": "0"},
+                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT)  # fmt: skip
+
+        def job_log():
+            return "".join(p.read_text() for p in sweep.rglob("run.log"))
+
+        wait_for(lambda: "update 3 " in job_log(), 300, "the SLURM job's third update")
+        [job_id] = subprocess.run(["squeue", "-h", "-o", "%i"], env=env, capture_output=True, text=True).stdout.split()
+        for sig in ("SIGTERM", "USR2"):  # a preemption, as SLURM and submitit deliver it (submitit's Job._interrupt)
+            subprocess.run(["scancel", job_id, "--signal", sig], env=env, check=True)
+
+        def requeued():  # SLURM holds a requeued job for about two minutes; let it start now
+            state = subprocess.run(["squeue", "-h", "-j", job_id, "-o", "%T"], env=env, capture_output=True, text=True)
+            if state.stdout.strip() != "PENDING":
+                return False
+            subprocess.run(["scontrol", "update", f"JobId={job_id}", "StartTime=now"], env=env, check=True)
+            return True
+
+        wait_for(requeued, 60, "the requeued job")
+        output = sweep_proc.communicate(timeout=600)[0]
+    assert sweep_proc.returncode == 0, output[-3000:]
+    assert "sweep: 1 jobs: 1 finished" in output
+    saved = int(re.search(r"saved the checkpoint of update (\d+) before stopping", job_log()).group(1))
+    assert f"resumed from update {saved}" in job_log()  # the requeued job, same SLURM job id
+    client = MlflowClient(store)
+    [run] = client.search_runs([client.get_experiment_by_name("curiosity").experiment_id], "tags.run_key != ''")
+    assert run.info.status == "FINISHED" and STOP_REASON_TAG not in run.data.tags
+    assert steps_of(client, run.info.run_id) == [128 * k for k in range(1, 13)]
+
+
 # -- one trainer per run ----------------------------------------------------------------------------
 
 
@@ -261,6 +306,25 @@ def test_a_live_lease_is_respected_and_a_dead_one_is_not(store):
     lease.check_free({LEASE_TAG: f"{here}:{dead.pid}:abcd1234", LEASE_EXPIRES_TAG: future})  # gone from this host
     with pytest.raises(RunInProgress):
         lease.check_free({LEASE_TAG: f"{here}:{os.getppid()}:abcd1234", LEASE_EXPIRES_TAG: future})
+
+
+def test_two_launches_of_one_sweep_share_its_parent_run_and_not_an_output_directory(tmp_path, store):
+    cmd = [sys.executable, str(ROOT / "run.py"), "-m", "scale=smoke", "scale.total_steps=128", "progress=false"]
+    env = {**os.environ, "HYDRA_FULL_ERROR": "0"}
+    procs = [subprocess.Popen(cmd, cwd=tmp_path, env=env, text=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+             for _ in range(2)]  # fmt: skip
+    outputs = [p.communicate(timeout=300)[0] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], outputs
+    sweep_dirs = sorted((tmp_path / "multirun").glob("*/*"))
+    assert len(sweep_dirs) == 2  # Hydra's default names (to the second) would have given both the same one
+    parents = {(d / "mlflow_parent_run_id").read_text() for d in sweep_dirs}
+    client = MlflowClient(store)
+    exp = client.get_experiment_by_name("curiosity").experiment_id
+    [parent] = client.search_runs([exp], "tags.is_sweep = 'true'")  # the other launch's parent was deleted
+    assert parents == {parent.info.run_id}
+    [child] = client.search_runs([exp], "tags.run_key != ''")
+    assert child.info.status == "FINISHED" and child.data.tags["mlflow.parentRunId"] == parent.info.run_id
+    assert sorted(json.loads(o.read_text())["status"] for o in tmp_path.rglob("outcome.json"))[-1] == "finished"
 
 
 # -- the cluster set-up: a tracking server on PostgreSQL ------------------------------------------------
@@ -286,7 +350,9 @@ def test_on_a_tracking_server_secrets_never_leak_and_one_trainer_holds_a_run(tmp
         exp = client.get_experiment_by_name("curiosity").experiment_id
         runs = client.search_runs([exp])
         assert len(runs) == 2  # the sweep's parent and its one job
-        leaks = [f"{r.info.run_id} {k}" for r in runs for k, v in {**r.data.params, **r.data.tags}.items() if "s3cr3t" in v]
+        leaks = [
+            f"{r.info.run_id} {k}" for r in runs for k, v in {**r.data.params, **r.data.tags}.items() if "s3cr3t" in v
+        ]
         child = next(r for r in runs if "run_key" in r.data.tags)
         config = Path(client.download_artifacts(child.info.run_id, "config.yaml", str(tmp_path)))
         leaks += [str(p) for p in [config, *files_under(work)] if b"s3cr3t" in p.read_bytes()]
@@ -312,3 +378,86 @@ def test_on_a_tracking_server_secrets_never_leak_and_one_trainer_holds_a_run(tmp
         assert steps_of(client, run.info.run_id) == [128 * k for k in range(1, 7)]
         # Old checkpoints are deleted through the server as on SQLite: the newest and the previous stay.
         assert len(client.list_artifacts(run.info.run_id, "checkpoints")) == 2
+
+
+# -- a tracking outage: the server is killed mid-run -----------------------------------------------
+
+
+@pytest.fixture
+def outage(tmp_path, monkeypatch):
+    """A restartable `mlflow server` (same port, same store) and the args of a 30-update smoke run on it."""
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    # MLflow's own retries would take minutes against a dead server; the outage handling starts after them.
+    monkeypatch.setenv("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")
+    monkeypatch.setenv("MLFLOW_HTTP_REQUEST_TIMEOUT", "10")
+    port, backend, artifacts = free_port(), f"sqlite:///{tmp_path / 'server.db'}", tmp_path / "artifacts"
+    args = ["scale=smoke", "scale.total_steps=3840", "checkpoint_minutes=0", "progress=false", "tracking=server",
+            f"tracking.uri=http://127.0.0.1:{port}", f"tracking.spool_dir={tmp_path / 'spool'}"]  # fmt: skip
+
+    def server():
+        return mlflow_server(backend, artifacts, port)
+
+    return server, args, tmp_path / "spool"
+
+
+def checkpointed_run(uri):
+    client = MlflowClient(uri)
+    exp = client.get_experiment_by_name("curiosity")
+    runs = client.search_runs([exp.experiment_id]) if exp else []
+    return runs[0] if runs and CHECKPOINT_TAG in runs[0].data.tags else None
+
+
+def log_of(tmp_path) -> str:
+    logs = glob.glob(str(tmp_path / "outputs" / "*" / "run.log"))
+    return Path(logs[0]).read_text() if logs else ""
+
+
+def test_a_short_tracking_outage_is_ridden_out_and_the_buffered_metrics_keep_their_steps(tmp_path, outage):
+    server, args, spool = outage
+    with server() as uri:
+        proc = cli(args, cwd=tmp_path, background=True)
+        wait_for(lambda: checkpointed_run(uri), 240, "the first checkpoint")
+    # The server is down: training goes on past several updates, checkpointing locally.
+    wait_for(lambda: "tracking store is unreachable" in log_of(tmp_path), 120, "the outage warning")
+    down_at = max(int(u) for u in re.findall(r"update (\d+) ", log_of(tmp_path)))
+    wait_for(lambda: proc.poll() is not None or f"update {down_at + 3} " in log_of(tmp_path), 120, "training on")
+    assert proc.poll() is None  # still running: an outage shorter than tracking.outage_minutes does not stop it
+    assert list(spool.glob("*.pt"))
+    with server() as uri:
+        assert proc.wait(timeout=300) == 0, log_of(tmp_path)[-3000:]
+        client, run = only_run(uri)
+        assert run.info.status == "FINISHED"
+        assert steps_of(client, run.info.run_id) == [128 * k for k in range(1, 31)]  # each step once, in order
+        assert "the tracking store is back" in log_of(tmp_path)
+        assert not list(spool.glob("*.pt"))  # the local checkpoint is gone once the store has a newer one
+
+
+def test_a_long_outage_stops_with_a_local_checkpoint_and_the_rerun_resumes_from_it(tmp_path, outage):
+    server, args, spool = outage
+    args = [*args, "tracking.outage_minutes=0.05"]  # 3 s
+    with server() as uri:
+        proc = cli(args, cwd=tmp_path, background=True)
+        wait_for(lambda: checkpointed_run(uri), 240, "the first checkpoint")
+    assert proc.wait(timeout=120) == 75, log_of(tmp_path)[-3000:]  # EX_TEMPFAIL: try again later
+    assert re.search(r"unreachable for 0.05 min .*checkpointed in .*spool", log_of(tmp_path))
+    [local] = spool.glob("*.pt")
+    held = torch.load(local, weights_only=True)["update"]
+    with server() as uri:
+        stored = update_of(checkpointed_run(uri).data.tags[CHECKPOINT_TAG])
+        assert held > stored  # the updates trained during the outage are not lost
+        out = cli(args, cwd=tmp_path)
+        assert out.returncode == 0, out.stderr[-3000:]
+        assert f"resuming from the local checkpoint {local} (update {held})" in out.stdout + out.stderr
+        client, run = only_run(uri)
+        assert run.info.status == "FINISHED"
+        assert steps_of(client, run.info.run_id) == [128 * k for k in range(1, 31)]
+        assert not local.exists()
+
+
+def test_a_store_that_is_down_at_launch_starts_nothing_and_exits_75(tmp_path, outage):
+    _, args, spool = outage  # the server is never started
+    out = cli(args, cwd=tmp_path, timeout=120)
+    assert out.returncode == 75, out.stderr[-3000:]
+    message = r"the tracking store http://127.0.0.1:\d+ is unreachable .*nothing was started"
+    assert re.search(message, out.stdout + out.stderr)
+    assert not spool.exists()

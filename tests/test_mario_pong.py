@@ -9,12 +9,13 @@ from mlflow import MlflowClient
 
 from analysis import figures
 from analysis.load import load_study
-from curiosity.config import ConfigError, MarioConfig, Pong2PConfig, validate
+from curiosity.config import ConfigError, MarioConfig, Pong2PConfig
 from curiosity.envs import env_fn, validate_env
 from curiosity.envs.mario import ACTIONS, XProgressReward
 from curiosity.envs.pong2p import JointPong, joint_to_players
 from curiosity.envs.wrappers import FrameSkip
 from curiosity.trainer import train
+from curiosity.validation import validate
 from tests.conftest import ROOT, cli
 
 
@@ -133,7 +134,13 @@ class FakeParallel:
     def step(self, actions):
         self.sent.append(actions)
         obs = {"first_0": np.ones((210, 160, 3), np.uint8), "second_0": None}
-        return obs, {"first_0": 1.0, "second_0": -1.0}, {"first_0": False, "second_0": False}, {"first_0": False, "second_0": True}, {}
+        return (
+            obs,
+            {"first_0": 1.0, "second_0": -1.0},
+            {"first_0": False, "second_0": False},
+            {"first_0": False, "second_0": True},
+            {},
+        )
 
 
 def test_joint_pong_sends_each_paddle_its_action_and_drops_the_reward():
@@ -149,8 +156,22 @@ def test_pong2p_env():
     env = env_fn(Pong2PConfig())()
     obs, _ = env.reset(seed=0)
     assert obs.shape == (4, 84, 84) and env.action_space.n == 36
-    total = sum(env.step(a)[1] for a in range(36))
-    assert total == 0.0
+    # Spy on the game's own rewards: play until a point is scored, and see that none reaches the agent.
+    game = env.unwrapped._env
+    raw, game_step = [], game.step
+
+    def spying_step(actions):
+        out = game_step(actions)
+        raw.append(out[1]["first_0"])
+        return out
+
+    game.step = spying_step
+    rng = np.random.default_rng(0)
+    ours = []
+    while not any(raw) and len(raw) < 4000:
+        ours.append(env.step(int(rng.integers(36)))[1])
+    assert any(raw), "no point was scored in 4000 frames"
+    assert set(ours) == {0.0}
     env.close()
 
 
@@ -158,7 +179,9 @@ def test_pong2p_env():
 
 
 def smoke(compose_cfg, *extra):
-    return validate(compose_cfg(["env=mario", "scale=smoke", "env_workers=0", "threads=1", "env.max_episode_steps=20", *extra]))
+    return validate(
+        compose_cfg(["env=mario", "scale=smoke", "env_workers=0", "threads=1", "env.max_episode_steps=20", *extra])
+    )
 
 
 @pytest.mark.slow
@@ -195,7 +218,11 @@ def test_init_from_errors(compose_cfg, store):
         train(smoke(compose_cfg, "env.level=1-2", "init_from=env.level:1-1"))
     atari = validate(compose_cfg(["scale=smoke", "env_workers=0", "env.max_episode_steps=20"]))
     assert train(atari) == "finished"
-    run_id = MlflowClient(store).search_runs([MlflowClient(store).get_experiment_by_name("curiosity").experiment_id])[0].info.run_id
+    run_id = (
+        MlflowClient(store)
+        .search_runs([MlflowClient(store).get_experiment_by_name("curiosity").experiment_id])[0]
+        .info.run_id
+    )
     with pytest.raises(ConfigError, match="its networks do not fit this run's"):
         train(smoke(compose_cfg, f"init_from={run_id}"))  # Breakout's 4 actions, Mario's 14
     with pytest.raises(ConfigError, match="valid: a run id"):

@@ -35,14 +35,18 @@ def brute_force_gae(r, v, v_last, dones, gamma, lam, use_dones):
 
 
 def test_gae_constant_reward_zero_values_is_discounted_sum():
-    adv, ret = gae(t([[1.0, 1.0, 1.0]]), t([[0.0, 0.0, 0.0]]), t([0.0]), torch.zeros(1, 3, dtype=torch.bool), 0.5, 1.0, False)
+    adv, ret = gae(
+        t([[1.0, 1.0, 1.0]]), t([[0.0, 0.0, 0.0]]), t([0.0]), torch.zeros(1, 3, dtype=torch.bool), 0.5, 1.0, False
+    )
     assert adv.tolist() == [[1.75, 1.5, 1.0]]
     assert ret.tolist() == [[1.75, 1.5, 1.0]]
 
 
 def test_gae_lambda_by_hand():
     # delta = 1 everywhere; A2 = 1, A1 = 1 + .25*1, A0 = 1 + .25*1.25
-    adv, _ = gae(t([[1.0, 1.0, 1.0]]), t([[0.0, 0.0, 0.0]]), t([0.0]), torch.zeros(1, 3, dtype=torch.bool), 0.5, 0.5, False)
+    adv, _ = gae(
+        t([[1.0, 1.0, 1.0]]), t([[0.0, 0.0, 0.0]]), t([0.0]), torch.zeros(1, 3, dtype=torch.bool), 0.5, 0.5, False
+    )
     assert adv.tolist() == [[1.3125, 1.25, 1.0]]
 
 

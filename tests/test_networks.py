@@ -1,4 +1,4 @@
-"""Network shapes and initialisers, and which loss trains which parameters (reference §3)."""
+"""Network shapes and initialisers, and which loss trains which parameters (docs/authors-code.md §3)."""
 
 import math
 
@@ -117,7 +117,7 @@ def test_channels_last_layout_changes_no_result(kind):
     for net, inp in ((agent, x), (nchw, reference)):
         enc, enc_next = net.encode(inp, 2, 3)
         net.out = (*net.policy(inp), enc.features, net.dynamics_error(enc.features, enc_next.features, actions))
-    for fast, plain in zip(agent.out, nchw.out):
+    for fast, plain in zip(agent.out, nchw.out, strict=True):
         torch.testing.assert_close(fast, plain, rtol=1e-4, atol=1e-4)
 
 
@@ -143,7 +143,7 @@ def test_batchnorm_features_use_batch_statistics():
     assert not agent.features.reuse_features
 
 
-# -- which loss trains which parameters (reference §3.6) ----------------------------------------
+# -- which loss trains which parameters (docs/authors-code.md §3.6) ----------------------------------------
 
 
 def grads(module: nn.Module) -> list:
@@ -206,7 +206,16 @@ def test_full_update_changes_exactly_the_trainable_networks(kind):
         from curiosity.reward import intrinsic_reward
 
         cached = intrinsic_reward(agent, rollout).features
-    losses = ppo_update(agent, optimizer, rollout, adv, ret, cached, AgentConfig(num_minibatches=2, update_epochs=2), np.random.default_rng(0))
+    losses = ppo_update(
+        agent,
+        optimizer,
+        rollout,
+        adv,
+        ret,
+        cached,
+        AgentConfig(num_minibatches=2, update_epochs=2),
+        np.random.default_rng(0),
+    )
     after = agent.state_dict()
     changed = {k for k in before if not torch.equal(before[k], after[k])}
     assert any(k.startswith("policy.") for k in changed)

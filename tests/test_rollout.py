@@ -6,11 +6,12 @@ import numpy as np
 import torch
 
 from curiosity.agent import RandomAgent
-from curiosity.config import AtariConfig, rollout_bytes
+from curiosity.config import AtariConfig
 from curiosity.envs import make_vec_env
 from curiosity.envs.vector import VecEnv
 from curiosity.envs.wrappers import FrameStack, ProcessFrame84
 from curiosity.rollout import RolloutCollector
+from curiosity.validation import rollout_bytes
 from tests.fake_env import CountingEnv
 
 
@@ -92,7 +93,10 @@ def test_2048_envs_storage_is_within_1_2x_of_the_unique_frames():
 
 def test_lumps_collect_the_same_stacks_in_env_order():
     make = functools.partial(stacked_counting_env)
-    lumps = [Recording(VecEnv(make, seeds=[0, 1, 2], num_workers=0)), Recording(VecEnv(make, seeds=[3, 4], num_workers=0))]
+    lumps = [
+        Recording(VecEnv(make, seeds=[0, 1, 2], num_workers=0)),
+        Recording(VecEnv(make, seeds=[3, 4], num_workers=0)),
+    ]
     collector = RolloutCollector(lumps, 20, torch.device("cpu"))
     torch.manual_seed(0)
     rollout = collector.collect(RandomAgent(3))

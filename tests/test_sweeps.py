@@ -14,8 +14,8 @@ from mlflow import MlflowClient
 from omegaconf import OmegaConf
 
 from curiosity.config import AtariConfig
+from curiosity.cores import cpu_share
 from curiosity.envs import env_fn
-from curiosity.sweep import cpu_share
 from curiosity.tracking import PARENT_RUN_ENV, prepare_experiment
 from tests.conftest import CONF, ROOT, cli
 from tests.services import mlflow_server, postgres, slurm_cluster
@@ -35,7 +35,9 @@ def test_env_sets():
     assert games_of("atari8") == [
         "BeamRider", "Breakout", "MontezumaRevenge", "Pong", "Qbert", "Riverraid", "Seaquest", "SpaceInvaders"
     ]  # fmt: skip
-    assert sorted(games_of("atari_sparse5")) == sorted(["Gravitar", "Freeway", "Venture", "PrivateEye", "MontezumaRevenge"])
+    assert sorted(games_of("atari_sparse5")) == sorted(
+        ["Gravitar", "Freeway", "Venture", "PrivateEye", "MontezumaRevenge"]
+    )
     assert set(games_of("atari8")) <= set(ATARI48) and set(games_of("atari_sparse5")) <= set(ATARI48)
 
 
@@ -127,6 +129,12 @@ def test_parallel_sweep_then_rerun_creates_nothing(tmp_path, store):
         itertools.product(["Pong", "Breakout"], ["rf", "idf"])
     )
     assert parent.info.status == "FINISHED" and parent.data.tags["sweep"] == children[0].data.tags["sweep"]
+    # The dashboard: a model-training experiment (not MLflow 3's GenAI default), the sweep described.
+    experiment = client.get_experiment(parent.info.experiment_id)
+    assert experiment.tags["mlflow.experimentKind"] == "custom_model_development"
+    note = parent.data.tags["mlflow.note.content"]
+    assert "python run.py -m scale=smoke env.game=Pong,Breakout feat=rf,idf progress=false" in note
+    assert "**env.game**: Pong, Breakout" in note and "4 jobs" in note
     print(f"4-job parallel sweep: {elapsed:.1f} s")
 
     again = cli(SWEEP, cwd=tmp_path)
@@ -179,7 +187,8 @@ def test_failed_cell_does_not_stop_the_others(tmp_path, store):
     out = cli(["-m", "scale=smoke", "env.game=Pong,Breakot", "hydra.launcher.n_jobs=1"], cwd=tmp_path)
     assert out.returncode != 0
     assert "sweep: 2 jobs: 1 failed, 1 finished" in out.stdout
-    assert "FAILED job 1 [scale=smoke env.game=Breakot hydra.launcher.n_jobs=1]" in out.stdout or "env.game=Breakot" in out.stdout
+    # The job's own overrides (Hydra leaves the hydra.* ones out), then its one-line reason.
+    assert "FAILED job 1 [scale=smoke env.game=Breakot]: ConfigError: unknown Atari game" in out.stdout
     assert "unknown Atari game env.game='Breakot'" in out.stdout
     _, _, children = runs_of(store)
     assert [r.data.tags["env"] for r in children] == ["Pong"] and children[0].info.status == "FINISHED"
@@ -189,7 +198,9 @@ def test_failed_cell_does_not_stop_the_others(tmp_path, store):
 
 @pytest.mark.slow
 def test_random_baseline_is_one_run_per_game_and_seed(tmp_path, store):
-    out = cli(["-m", "agent=random", "feat=rf,idf", "env.game=Pong", "scale=smoke", "hydra.launcher.n_jobs=1"], cwd=tmp_path)
+    out = cli(
+        ["-m", "agent=random", "feat=rf,idf", "env.game=Pong", "scale=smoke", "hydra.launcher.n_jobs=1"], cwd=tmp_path
+    )
     assert out.returncode == 0, out.stderr[-3000:]
     assert "sweep: 2 jobs: 1 already finished, 1 finished" in out.stdout
     client, _, [run] = runs_of(store)
@@ -204,7 +215,9 @@ def test_cpu_share_splits_cores_between_parallel_jobs():
     assert cpu_share(OmegaConf.create({"_target_": joblib, "n_jobs": -2}), 16) == 1
     ray = {"_target_": "hydra_plugins.hydra_ray_launcher.ray_launcher.RayLauncher", "ray": {"remote": {"num_cpus": 3}}}
     assert cpu_share(OmegaConf.create(ray), 16) == 3
-    assert cpu_share(OmegaConf.create({"_target_": "hydra._internal.core_plugins.basic_launcher.BasicLauncher"}), 16) == 16
+    assert (
+        cpu_share(OmegaConf.create({"_target_": "hydra._internal.core_plugins.basic_launcher.BasicLauncher"}), 16) == 16
+    )
 
 
 TWO_JOBS = ["-m", "scale=smoke", "env.game=Pong", "feat=rf,idf", "progress=false"]
@@ -232,7 +245,11 @@ def test_tracking_server_on_postgresql(tmp_path, monkeypatch):
 
 @pytest.mark.slow
 def test_ray_launcher_local_instance(tmp_path, store):
-    ray = ["hydra/launcher=ray", "+hydra.launcher.ray.init.num_cpus=2", "+hydra.launcher.ray.init.include_dashboard=false"]
+    ray = [
+        "hydra/launcher=ray",
+        "+hydra.launcher.ray.init.num_cpus=2",
+        "+hydra.launcher.ray.init.include_dashboard=false",
+    ]
     out = cli([*TWO_JOBS, *ray], cwd=tmp_path, timeout=600)
     assert out.returncode == 0, out.stderr[-3000:]
     assert "Started a local Ray instance" in out.stdout + out.stderr
@@ -253,7 +270,7 @@ def test_submitit_slurm_launcher_on_a_one_node_cluster(tmp_path, store):
         assert proc.returncode == 0, proc.stderr[-3000:]
         assert_two_finished_children(store)
         logs = "".join(p.read_text() for p in tmp_path.rglob("*_log.out"))
-        assert "SLURM" in logs or "submitit" in logs
+        assert "submitit INFO" in logs  # the jobs ran under submitit's SLURM job environment
 
 
 def cli_cmd(tmp_path):

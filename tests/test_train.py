@@ -7,9 +7,9 @@ import time
 import pytest
 from mlflow import MlflowClient
 
-from curiosity.config import validate
 from curiosity.tracking import prepare_experiment
 from curiosity.trainer import train
+from curiosity.validation import validate
 from tests.conftest import cli
 
 pytestmark = pytest.mark.slow
@@ -83,6 +83,40 @@ def test_same_seed_same_first_updates(compose_cfg, store):
     curve_a, curve_b = curve_of(client, a.info.run_id, keys), curve_of(client, b.info.run_id, keys)
     assert curve_a == curve_b
     assert curve_a != curve_of(client, c.info.run_id, keys)
+
+
+# Two smoke updates of Breakout, seed 0, one thread, in-process envs: the numbers this code gave when
+# it was pinned (and gave before the trainer and data-contract refactors). A change that moves them
+# changes results: if that is intended, say so in the commit and re-pin.
+PINNED = {
+    "idf": {
+        "int/reward_mean": [0.393344521522522, 0.11506715416908264],
+        "loss/total": [1.5561492691437404, 1.41072379052639],
+        "loss/aux": [1.17098930478096, 1.2657738824685414],
+        "loss/dynamics": [0.17598474926004806, 0.09452723587552707],
+        "ppo/approx_kl": [0.009678506903583609, 0.012571105953611958],
+        "ppo/adv_mean": [1.3944672346115112, 0.44857022166252136],
+        "feat/variance": [0.05355800266821799, 0.04408872341065363],
+    },
+    "rf": {
+        "int/reward_mean": [0.47000718116760254, 0.12837602198123932],
+        "loss/total": [0.44500559692581493, 0.13449316223462424],
+        "loss/aux": [0.0, 0.0],
+        "loss/dynamics": [0.20164959381024042, 0.0991671356993417],
+        "ppo/approx_kl": [0.011742689360593195, 0.007178238642761496],
+        "ppo/adv_mean": [1.468202829360962, 0.31763675808906555],
+        "feat/variance": [0.061745338008045374, 0.050992388793799796],
+    },
+}
+
+
+@pytest.mark.parametrize("feat", sorted(PINNED))
+def test_a_short_run_reproduces_its_pinned_curve(compose_cfg, store, feat):
+    assert train(smoke_cfg(compose_cfg, f"feat={feat}", "video.enabled=false")) == "finished"
+    client, [run] = runs(store)
+    for key, pinned in PINNED[feat].items():
+        got = [m.value for m in client.get_metric_history(run.info.run_id, key)]
+        assert got == pytest.approx(pinned, rel=1e-5, abs=1e-9), key
 
 
 def test_finished_run_is_not_trained_again(compose_cfg, store, caplog):

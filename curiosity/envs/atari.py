@@ -1,4 +1,4 @@
-"""Atari on ale-py with the reference's semantics (reference §5.1).
+"""Atari on ale-py with the reference's semantics (docs/authors-code.md §5.1).
 
 Innermost first: `<Game>NoFrameskip-v4` (frame skip 1, no sticky actions, minimal action set) ->
 1-30 no-op raw frames on reset -> repeat 4 frames with a max over the last two -> 84x84 grayscale,

@@ -1,4 +1,4 @@
-"""Super Mario Bros on gym-super-mario-bros / nes-py, with the reference's semantics (reference §5.2).
+"""Super Mario Bros on gym-super-mario-bros / nes-py, with the reference's semantics (docs/authors-code.md §5.2).
 
 The reference plays retro's SuperMarioBros-Nes from a level's start state: an episode covers all
 lives and goes on through the following levels until game over. Wrappers, innermost first: the
@@ -126,7 +126,9 @@ class XProgressReward(gym.Wrapper):
 
 
 def make_env(cfg: MarioConfig, render_mode: str | None = None) -> gym.Env:
-    world, stage = (int(x) for x in LEVEL.match(cfg.level).groups())
+    level = LEVEL.match(cfg.level)
+    assert level is not None, "validate() checked env.level"
+    world, stage = (int(x) for x in level.groups())
     env = _start_at(world, stage, render_mode)
     env = JoypadActions(env, ACTIONS)
     env = XProgressReward(env)

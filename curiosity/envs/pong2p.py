@@ -1,4 +1,4 @@
-"""Two-player Pong with one curious agent on both paddles (reference §5.3, `make_multi_pong`).
+"""Two-player Pong with one curious agent on both paddles (docs/authors-code.md §5.3, `make_multi_pong`).
 
 PettingZoo's pong_v3 on multi-agent-ale-py, with the ROM ale-py ships. The agent picks one of the
 36 joint actions (6 per paddle, mixed radix: a = first * 6 + second); the game reward is dropped
@@ -47,7 +47,7 @@ class JointPong(gym.Env):
         import ale_py
         from pettingzoo.atari import pong_v3
 
-        roms = os.path.dirname(ale_py.roms.get_rom_path("pong"))  # AutoROM cannot download here
+        roms = os.path.dirname(str(ale_py.roms.get_rom_path("pong")))  # AutoROM cannot download here
         self._env = pong_v3.parallel_env(auto_rom_install_path=roms, render_mode=render_mode)
         self.render_mode = render_mode
         self.observation_space = gym.spaces.Box(0, 255, (210, 160, 3), np.uint8)
@@ -71,7 +71,7 @@ class JointPong(gym.Env):
 
 
 def make_env(cfg: Pong2PConfig, render_mode: str | None = None) -> gym.Env:
-    env = JointPong(render_mode)
+    env: gym.Env = JointPong(render_mode)
     env = FrameSkip(env, cfg.frame_skip)
     env = ProcessFrame84(env, crop=False)
     env = FrameStack(env)

@@ -1,6 +1,6 @@
 """N Gymnasium envs stepped as one batch, in worker processes or in-process.
 
-Semantics follow the reference's ShmemVecEnv (reference §2.2):
+Semantics follow the reference's ShmemVecEnv (docs/authors-code.md §2.2):
 - same-step autoreset: when an episode ends, the env is reset inside that step and the reset
   observation is returned with done=True and that step's reward, so every stored transition is the
   result of a real action (Gymnasium's default NEXT_STEP mode would insert a fake one);
@@ -11,11 +11,12 @@ Observations go through shared memory; only actions, rewards, dones and episode 
 
 from __future__ import annotations
 
+import itertools
 import multiprocessing as mp
 import signal
 import traceback
+from collections.abc import Callable
 from multiprocessing.shared_memory import SharedMemory
-from typing import Callable
 
 import numpy as np
 
@@ -109,7 +110,7 @@ class VecEnv:
         probe.close()
         self.num_envs = len(seeds)
         shape = (self.num_envs, *self.observation_shape)
-        self._shm = SharedMemory(create=True, size=int(np.prod(shape)))
+        self._shm: SharedMemory | None = SharedMemory(create=True, size=int(np.prod(shape)))
         self.obs = np.ndarray(shape, np.uint8, buffer=self._shm.buf)
         self._procs: list = []
         self._conns: list = []
@@ -123,7 +124,7 @@ class VecEnv:
             mp.set_start_method("spawn", force=True)
         ctx = mp.get_context("spawn")  # never fork a process that holds torch threads
         bounds = np.linspace(0, self.num_envs, min(num_workers, self.num_envs) + 1).astype(int)
-        self._slices = list(zip(bounds[:-1], bounds[1:]))
+        self._slices = list(itertools.pairwise(bounds))
         for lo, hi in self._slices:
             parent, child = ctx.Pipe()
             proc = ctx.Process(
@@ -165,7 +166,7 @@ class VecEnv:
         if self._group is not None:
             self._pending = self._group.step(actions)
             return
-        for conn, (lo, hi) in zip(self._conns, self._slices):
+        for conn, (lo, hi) in zip(self._conns, self._slices, strict=True):
             conn.send(("step", actions[lo:hi]))
 
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict]]:

@@ -2,7 +2,7 @@
 
 The reference (openai/large-scale-curiosity `wrappers.py` and baselines `atari_wrappers.py`) is
 reproduced exactly rather than through Gymnasium's AtariPreprocessing, which resizes with OpenCV's
-INTER_AREA, converts to grayscale differently and max-pools differently (reference §5.7).
+INTER_AREA, converts to grayscale differently and max-pools differently (docs/authors-code.md §5.7).
 """
 
 from __future__ import annotations
@@ -77,7 +77,7 @@ def process_frame84(frame: np.ndarray, crop: bool = False) -> np.ndarray:
     img = frame.astype(np.float32)
     gray = img[:, :, 0] * 0.299 + img[:, :, 1] * 0.587 + img[:, :, 2] * 0.114
     size = (FRAME_SIZE, 110 if crop else FRAME_SIZE)
-    resized = np.array(Image.fromarray(gray).resize(size, resample=Image.BILINEAR), dtype=np.uint8)
+    resized = np.array(Image.fromarray(gray).resize(size, resample=Image.Resampling.BILINEAR), dtype=np.uint8)
     return resized[18:102, :] if crop else resized
 
 
@@ -96,7 +96,7 @@ class FrameStack(gym.Wrapper):
 
     def __init__(self, env: gym.Env, k: int = FRAME_STACK):
         super().__init__(env)
-        h, w = env.observation_space.shape
+        h, w = env.observation_space.shape or (0, 0)
         self._stack = np.zeros((k, h, w), dtype=np.uint8)
         self.observation_space = gym.spaces.Box(0, 255, (k, h, w), np.uint8)
 

@@ -1,0 +1,48 @@
+"""Habits the code keeps: formatted, linted, type-checked, short functions, no pointers outside the repo."""
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import ROOT
+
+SOURCES = ["curiosity", "analysis", "benchmarks", "run.py", "tests"]
+MAX_FUNCTION_LINES = 60
+
+
+def run(*cmd):
+    return subprocess.run([sys.executable, "-m", *cmd], cwd=ROOT, capture_output=True, text=True, timeout=600)
+
+
+def test_ruff_lint_and_format():
+    lint = run("ruff", "check", *SOURCES)
+    assert lint.returncode == 0, lint.stdout[-4000:]
+    fmt = run("ruff", "format", "--check", *SOURCES)
+    assert fmt.returncode == 0, fmt.stdout[-4000:]
+
+
+@pytest.mark.slow
+def test_mypy_on_the_package_and_the_analysis():
+    out = run("mypy")  # files and settings: pyproject.toml [tool.mypy]
+    assert out.returncode == 0, out.stdout[-4000:]
+
+
+def test_no_function_outside_the_tests_is_longer_than_a_screen():
+    long = []
+    for path in sorted(p for src in SOURCES if src != "tests" for p in (ROOT / src).glob("**/*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                lines = node.end_lineno - node.lineno + 1
+                if lines > MAX_FUNCTION_LINES:
+                    long.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name} ({lines} lines)")
+    assert not long, long
+
+
+def test_nothing_points_outside_the_repository():
+    files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
+    here = Path(__file__).relative_to(ROOT).as_posix()
+    found = [f for f in files if f != here and (ROOT / f).is_file() and b"../shared" in (ROOT / f).read_bytes()]
+    assert not found, found
