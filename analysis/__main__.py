@@ -35,6 +35,8 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 
     study = load_study(args.targets, args.tracking_uri, args.cache, args.filter)
+    if study.runs.empty:
+        raise SystemExit(f"{study.name}: no runs in {study.uri}{' match --filter' if args.filter else ' yet'}")
     paths = build(study, args.out, reps=args.reps)
     print(f"{study.name}: {len(study.runs)} runs ({len(study.finished())} finished) from {study.uri}")
     for issue in study.issues:

@@ -20,6 +20,7 @@ from pathlib import Path
 import pandas as pd
 from mlflow import MlflowClient
 from mlflow.entities import Run
+from mlflow.exceptions import MlflowException
 
 from curiosity.schema import CHECKPOINT_TAG, CURVE_ARTIFACT, CURVE_INDEX, VOLATILE_KEYS, TrackingConfig, tracking_uri
 
@@ -66,7 +67,7 @@ def resolve_target(client: MlflowClient, target: str) -> tuple[list[Run], str, R
     experiments = client.search_experiments()
     ids = [e.experiment_id for e in experiments]
     if RUN_ID.match(target):
-        parent = client.get_run(target)
+        parent = _sweep_parent(client, target)
         runs = client.search_runs(ids, f"tags.mlflow.parentRunId = '{target}'", max_results=50000)
         return runs, parent.data.tags.get("sweep", target), parent
     if ids:
@@ -83,6 +84,50 @@ def resolve_target(client: MlflowClient, target: str) -> tuple[list[Run], str, R
         f"no sweep, parent run or experiment named {target!r} in {client.tracking_uri}. "
         f"Sweeps: {', '.join(sweeps) or 'none'}. Experiments: {', '.join(e.name for e in experiments) or 'none'}"
     )
+
+
+def _sweep_parent(client: MlflowClient, run_id: str) -> Run:
+    """The sweep parent run `run_id` names, or a one-line SystemExit saying what it is instead."""
+    try:
+        run = client.get_run(run_id)
+    except MlflowException:
+        raise SystemExit(f"no run {run_id} in {client.tracking_uri}") from None
+    tags = run.data.tags
+    if tags.get("is_sweep") == "true":
+        return run
+    if tags.get("mlflow.parentRunId"):
+        sweep = tags.get("sweep") or tags["mlflow.parentRunId"]
+        raise SystemExit(f"run {run_id} is one job of sweep {sweep!r}: analyse the sweep (python -m analysis {sweep})")
+    experiment = client.get_experiment(run.info.experiment_id).name
+    raise SystemExit(
+        f"run {run_id} is a single run, not a sweep: analyse its experiment (python -m analysis {experiment})"
+    )
+
+
+def count_once(runs: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
+    """Finished runs of one (env, method, seed, setting) count once, never as extra seeds: the earliest is kept.
+
+    The same run_key twice is one experiment recorded twice (pooled studies, a copied store); different
+    run_keys for the same settings are a conflict (e.g. runs made by different code versions), reported.
+    """
+    finished = runs[runs.status == "FINISHED"]
+    dropped, issues = [], []
+    for (env, method, seed, _), group in finished.groupby(["env", "method", "seed", "setting"]):
+        if len(group) < 2:
+            continue
+        group = group.sort_values(["start_time", "run_id"])
+        kept, rest = group.iloc[0], group.iloc[1:]
+        dropped += list(rest.index)
+        others = ", ".join(rest.run_id)
+        if (rest.run_key == kept.run_key).all():
+            issues.append(f"counted once: {env}/{method} seed {seed} has {len(group)} finished runs of run_key "
+                          f"{kept.run_key}; kept {kept.run_id}, left out {others}")  # fmt: skip
+        else:
+            keys = ", ".join(sorted(set(group.run_key)))
+            issues.append(f"conflict: {env}/{method} seed {seed} has {len(group)} finished runs of one setting "
+                          f"but different run_keys ({keys}); kept the earliest, {kept.run_id}; "
+                          f"left out {others}")  # fmt: skip
+    return runs.drop(index=dropped), issues
 
 
 def run_row(run: Run) -> dict:
@@ -192,8 +237,8 @@ def _matches(row: dict, cell: dict[str, str]) -> bool:
     return all(_same(row.get(f"config.{k}"), v) for k, v in cell.items() if not (random and k.startswith("feat.")))
 
 
-def check(runs: pd.DataFrame, parents: list[Run]) -> list[str]:
-    """What a reader must know before trusting the tables: missing, failed or running cells; mixed settings."""
+def missing_cells(runs: pd.DataFrame, parents: list[Run]) -> list[str]:
+    """The cells of each sweep's grid that no run of it fills."""
     issues = []
     rows = runs.to_dict("records")
     for parent in parents:
@@ -201,6 +246,12 @@ def check(runs: pd.DataFrame, parents: list[Run]) -> list[str]:
         missing = [c for c in expected_cells(parent) if not any(_matches(r, c) for r in sweep)]
         for cell in missing:
             issues.append("missing cell (no run): " + " ".join(f"{k}={v}" for k, v in cell.items()))
+    return issues
+
+
+def check(runs: pd.DataFrame) -> list[str]:
+    """What a reader must know before trusting the tables: failed or running cells; mixed settings."""
+    issues = []
     for row in runs[runs.status != "FINISHED"].itertuples():
         what = {"RUNNING": "still running", "FAILED": "failed", "KILLED": "killed"}.get(row.status, row.status)
         reason = f": {row.error}" if row.error else ""
@@ -253,9 +304,12 @@ def load_study(
     client = MlflowClient(uri)
     targets = [target] if isinstance(target, str) else list(target)
     resolved = [resolve_target(client, t) for t in targets]
-    found = [run for runs, _, _ in resolved for run in runs]
+    found = list({run.info.run_id: run for runs, _, _ in resolved for run in runs}.values())  # targets may overlap
     name = " + ".join(n for _, n, _ in resolved)
     parents = [p for _, _, p in resolved if p is not None]
+    # A cell the filter leaves out is not missing: the grid is checked against the unfiltered runs.
+    issues = missing_cells(pd.DataFrame([run_row(r) for r in found], columns=None if found else list(RUN_COLUMNS)),
+                           parents)  # fmt: skip
     if filter_string:
         experiments = sorted({r.info.experiment_id for r in found})
         keep = (
@@ -265,9 +319,12 @@ def load_study(
         )
         found = [r for r in found if r.info.run_id in keep]
     runs = pd.DataFrame([run_row(r) for r in found], columns=None if found else list(RUN_COLUMNS))
-    issues = ([] if found else [f"no runs in {name}"]) + check(runs, parents)
+    issues = ([] if found else [f"no runs in {name}"]) + issues + check(runs)
     runs = separate_settings(runs)
-    curves = [load_curve(client, r, cache) for r in found if r.info.status == "FINISHED"]
+    runs, duplicates = count_once(runs)
+    issues += duplicates
+    counted = set(runs.run_id)
+    curves = [load_curve(client, r, cache) for r in found if r.info.status == "FINISHED" and r.info.run_id in counted]
     empty = pd.DataFrame(columns=["run_id", *CURVE_INDEX, "metric", "value"])
     curves_df = pd.concat(curves, ignore_index=True) if curves else empty
     return Study(name, runs, curves_df, issues, [p.info.run_id for p in parents], uri)

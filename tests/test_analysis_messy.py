@@ -1,0 +1,98 @@
+"""The analysis on the studies real sweeps produce, written straight through MLflow's public client
+(not the project's tracking code): runs recorded twice, filtered grids, and targets that are not sweeps."""
+
+import json
+
+import pytest
+from mlflow import MlflowClient
+from mlflow.entities import Metric, Param
+
+from analysis import tables
+from analysis.__main__ import main as analysis_main
+from analysis.load import load_study
+
+STEPS = [100, 200, 300]
+
+
+@pytest.fixture
+def client(store):
+    return MlflowClient(store)
+
+
+def sweep_parent(client, name="grid", params=None, overrides="feat=rf"):
+    exp = client.get_experiment_by_name("curiosity") or client.get_experiment(client.create_experiment("curiosity"))
+    tags = {"is_sweep": "true", "sweep": name, "overrides": overrides, "sweeper_params": json.dumps(params or {})}
+    return client.create_run(exp.experiment_id, run_name=name, tags=tags)
+
+
+def public_run(client, parent, env, seed, values, feat="rf", run_key=None, status="FINISHED"):
+    """One run as the trainer records it: identity tags, the flattened config, an ext/return_mean history."""
+    tags = {"env": env, "feat": feat, "agent": "curiosity", "seed": str(seed), "scale": "smoke",
+            "run_key": run_key or f"{env}-{feat}-{seed}", "sweep": parent.data.tags["sweep"],
+            "mlflow.parentRunId": parent.info.run_id}  # fmt: skip
+    run = client.create_run(parent.info.experiment_id, run_name=f"{env}-{feat}-s{seed}", tags=tags)
+    params = {"env.game": env, "feat.kind": feat, "agent.name": "curiosity", "seed": seed, "scale.name": "smoke",
+              "scale.total_steps": 300, "scale.num_envs": 1, "scale.num_steps": 100, "env.frame_skip": 4}  # fmt: skip
+    metrics = [Metric(k, v, 0, s) for s, v in zip(STEPS, values, strict=True) for k, v in {"ext/return_mean": v,
+               "perf/sps": 1.0}.items()]  # fmt: skip
+    client.log_batch(run.info.run_id, metrics=metrics, params=[Param(k, str(v)) for k, v in params.items()])
+    client.set_terminated(run.info.run_id, status)
+    return run.info.run_id
+
+
+def test_a_run_recorded_twice_counts_once_and_a_conflict_is_reported(client, store):
+    parent = sweep_parent(client, params={"env.game": "Pong,Breakout"})
+    first = public_run(client, parent, "Pong", 0, [1.0, 2.0, 3.0])
+    again = public_run(client, parent, "Pong", 0, [1.0, 2.0, 9.0])  # the same run_key: a re-launched cell
+    public_run(client, parent, "Breakout", 0, [1.0, 1.0, 1.0])
+    other = public_run(client, parent, "Breakout", 0, [5.0, 5.0, 5.0], run_key="made-by-another-version")
+    study = load_study(parent.info.run_id, store)
+    text = "\n".join(study.issues)
+    assert (
+        f"counted once: Pong/rf seed 0 has 2 finished runs of run_key Pong-rf-0; kept {first}, left out {again}" in text
+    )
+    assert "conflict: Breakout/rf seed 0 has 2 finished runs of one setting but different run_keys" in text
+    assert f"left out {other}" in text
+    finals = tables.final_returns(study).set_index("env")
+    assert finals.loc["Pong", "seeds"] == 1 and finals.loc["Pong", "mean"] == pytest.approx(3.0)  # not (3 + 9) / 2
+    assert finals.loc["Breakout", "seeds"] == 1 and finals.loc["Breakout", "mean"] == pytest.approx(1.0)
+    assert set(study.curves.run_id) == set(study.runs.run_id)  # the left-out runs' curves are not loaded either
+
+
+def test_pooling_a_sweep_with_its_own_experiment_counts_each_run_once(client, store):
+    parent = sweep_parent(client)
+    public_run(client, parent, "Pong", 0, [1.0, 2.0, 3.0])
+    study = load_study([parent.data.tags["sweep"], "curiosity"], store)
+    assert len(study.finished()) == 1 and not any("counted once" in i for i in study.issues)
+
+
+def test_cells_the_filter_leaves_out_are_not_missing(client, store):
+    parent = sweep_parent(client, params={"env.game": "Pong,Breakout,Seaquest"})
+    public_run(client, parent, "Pong", 0, [1.0, 2.0, 3.0])
+    public_run(client, parent, "Breakout", 0, [1.0, 2.0, 3.0])
+    filtered = load_study(parent.info.run_id, store, filter_string="tags.env = 'Pong'")
+    assert list(filtered.finished().env) == ["Pong"]
+    missing = [i for i in filtered.issues if i.startswith("missing cell")]
+    assert missing == ["missing cell (no run): env.game=Seaquest feat.kind=rf"]  # really missing; Breakout is not
+
+
+def test_targets_that_are_not_sweeps_get_one_line_and_a_non_zero_exit(client, store, tmp_path):
+    parent = sweep_parent(client, name="grid")
+    child = public_run(client, parent, "Pong", 0, [1.0, 2.0, 3.0])
+    lone = client.create_run(parent.info.experiment_id, run_name="lone").info.run_id
+    empty = sweep_parent(client, name="empty")
+
+    def cli(target):
+        with pytest.raises(SystemExit) as err:
+            analysis_main([target, "--out", str(tmp_path / "out"), "--tracking-uri", store, "--no-log"])
+        message = str(err.value)
+        assert err.value.code != 0 and "\n" not in message and "Traceback" not in message
+        return message
+
+    assert cli("0" * 32) == f"no run {'0' * 32} in {store}"
+    assert cli(child) == f"run {child} is one job of sweep 'grid': analyse the sweep (python -m analysis grid)"
+    assert (
+        cli(lone) == f"run {lone} is a single run, not a sweep: analyse its experiment (python -m analysis curiosity)"
+    )
+    assert cli(empty.info.run_id) == f"empty: no runs in {store} yet"
+    assert cli("empty") == f"empty: no runs in {store} yet"
