@@ -52,7 +52,8 @@ def compare(study: Study, a: str, b: str, metric: str = RETURN) -> pd.DataFrame:
 
     `most`: the fraction of the common frame grid on which a's mean curve is above b's; a is better
     'for the majority of training' when that exceeds one half. `end`: a's mean final value is above
-    b's. Ties are not wins.
+    b's. Ties are not wins. A game where the two share no grid point is left out (and listed in the
+    study's issues): an undefined comparison is not a loss.
     """
     runs = study.finished()
     finals = final_returns(study, metric).set_index(["env", "method"])
@@ -64,7 +65,12 @@ def compare(study: Study, a: str, b: str, metric: str = RETURN) -> pd.DataFrame:
         grid = frame_grid(study.curves[study.curves.metric == metric], ids)
         ca, cb = _mean_curve(study, env, a, metric, grid), _mean_curve(study, env, b, metric, grid)
         both = ~np.isnan(ca) & ~np.isnan(cb)
-        most = float(np.mean(ca[both] > cb[both])) if both.any() else float("nan")
+        if not both.any():  # undefined, which is not a loss: the game leaves this comparison, said so
+            note = f"{env}: {a} and {b} share no point of the common frame grid; left out of {a} vs {b}"
+            if note not in study.issues:
+                study.issues.append(note)
+            continue
+        most = float(np.mean(ca[both] > cb[both]))
         fa, fb = finals.loc[(env, a), "mean"], finals.loc[(env, b), "mean"]
         rows.append(
             {"env": env, "a": a, "b": b, "frac_above": most, "better_most": bool(most > 0.5),

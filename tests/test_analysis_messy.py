@@ -25,15 +25,17 @@ def sweep_parent(client, name="grid", params=None, overrides="feat=rf"):
     return client.create_run(exp.experiment_id, run_name=name, tags=tags)
 
 
-def public_run(client, parent, env, seed, values, feat="rf", run_key=None, status="FINISHED"):
+def public_run(
+    client, parent, env, seed, values, feat="rf", run_key=None, status="FINISHED", agent="curiosity", steps=STEPS
+):
     """One run as the trainer records it: identity tags, the flattened config, an ext/return_mean history."""
-    tags = {"env": env, "feat": feat, "agent": "curiosity", "seed": str(seed), "scale": "smoke",
+    tags = {"env": env, "feat": feat, "agent": agent, "seed": str(seed), "scale": "smoke",
             "run_key": run_key or f"{env}-{feat}-{seed}", "sweep": parent.data.tags["sweep"],
             "mlflow.parentRunId": parent.info.run_id}  # fmt: skip
     run = client.create_run(parent.info.experiment_id, run_name=f"{env}-{feat}-s{seed}", tags=tags)
-    params = {"env.game": env, "feat.kind": feat, "agent.name": "curiosity", "seed": seed, "scale.name": "smoke",
+    params = {"env.game": env, "feat.kind": feat, "agent.name": agent, "seed": seed, "scale.name": "smoke",
               "scale.total_steps": 300, "scale.num_envs": 1, "scale.num_steps": 100, "env.frame_skip": 4}  # fmt: skip
-    metrics = [Metric(k, v, 0, s) for s, v in zip(STEPS, values, strict=True) for k, v in {"ext/return_mean": v,
+    metrics = [Metric(k, v, 0, s) for s, v in zip(steps, values, strict=True) for k, v in {"ext/return_mean": v,
                "perf/sps": 1.0}.items()]  # fmt: skip
     client.log_batch(run.info.run_id, metrics=metrics, params=[Param(k, str(v)) for k, v in params.items()])
     client.set_terminated(run.info.run_id, status)
@@ -96,3 +98,16 @@ def test_targets_that_are_not_sweeps_get_one_line_and_a_non_zero_exit(client, st
     )
     assert cli(empty.info.run_id) == f"empty: no runs in {store} yet"
     assert cli("empty") == f"empty: no runs in {store} yet"
+
+
+def test_methods_that_share_no_grid_point_are_left_out_of_the_comparison_not_counted_as_a_loss(client, store):
+    parent = sweep_parent(client, params={"env.game": "Pong,Breakout"})
+    for env in ("Pong", "Breakout"):
+        public_run(client, parent, env, 0, [5.0, 6.0, 7.0])
+    public_run(client, parent, "Pong", 0, [1.0, 1.0, 1.0], agent="random", feat="none")
+    # Breakout's random run starts after the rf run ends: no common frame, nothing to compare.
+    public_run(client, parent, "Breakout", 0, [1.0, 1.0, 1.0], agent="random", feat="none", steps=[400, 500, 600])
+    study = load_study(parent.info.run_id, store)
+    wins = tables.win_rates(study).set_index("method")
+    assert wins.loc["rf", "games"] == 1 and wins.loc["rf", "wins_most"] == 1 and wins.loc["rf", "wins_end"] == 1
+    assert "Breakout: rf and random share no point of the common frame grid; left out of rf vs random" in study.issues
