@@ -327,7 +327,29 @@ def load_study(
     curves = [load_curve(client, r, cache) for r in found if r.info.status == "FINISHED" and r.info.run_id in counted]
     empty = pd.DataFrame(columns=["run_id", *CURVE_INDEX, "metric", "value"])
     curves_df = pd.concat(curves, ignore_index=True) if curves else empty
+    runs, broken = drop_broken_runs(runs, curves_df)
+    issues += broken
+    curves_df = curves_df[curves_df.run_id.isin(runs.run_id)]
     return Study(name, runs, curves_df, issues, [p.info.run_id for p in parents], uri)
+
+
+def drop_broken_runs(runs: pd.DataFrame, curves: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
+    """FINISHED runs whose curve cannot stand beside the others leave the study, each listed: a curve of
+    one point (no line, no band), or one that ends before the run's budget (it would cut every
+    comparison's common frame grid short)."""
+    last, points = curves.groupby("run_id").step.max(), curves.groupby("run_id").step.nunique()
+    dropped, issues = [], []
+    for row in runs[runs.status == "FINISHED"].itertuples():
+        end, n = last.get(row.run_id), int(points.get(row.run_id, 0))
+        if n <= 1:
+            issues.append(f"curve of {n} point{'s' * (n != 1)}, left out: {row.run_name} ({row.run_id})")
+        elif row.total_steps and end < row.total_steps:
+            issues.append(f"short run, left out: {row.run_name} ({row.run_id}) ends at step {int(end)} "
+                          f"of its budget {row.total_steps}")  # fmt: skip
+        else:
+            continue
+        dropped.append(row.Index)
+    return runs.drop(index=dropped), issues
 
 
 RUN_COLUMNS = ("run_id", "run_name", "status", "env", "feat", "agent", "method", "seed", "scale", "run_key", "sweep",

@@ -111,3 +111,17 @@ def test_methods_that_share_no_grid_point_are_left_out_of_the_comparison_not_cou
     wins = tables.win_rates(study).set_index("method")
     assert wins.loc["rf", "games"] == 1 and wins.loc["rf", "wins_most"] == 1 and wins.loc["rf", "wins_end"] == 1
     assert "Breakout: rf and random share no point of the common frame grid; left out of rf vs random" in study.issues
+
+
+def test_short_and_one_point_runs_are_listed_and_left_out(client, store):
+    parent = sweep_parent(client, params={"env.game": "Pong"}, overrides="feat=rf seed=0,1,2")
+    public_run(client, parent, "Pong", 0, [1.0, 2.0, 3.0])
+    short = public_run(client, parent, "Pong", 1, [1.0, 50.0], steps=[100, 200])  # budget 300
+    single = public_run(client, parent, "Pong", 2, [70.0], steps=[300])
+    study = load_study(parent.info.run_id, store)
+    assert f"short run, left out: Pong-rf-s1 ({short}) ends at step 200 of its budget 300" in study.issues
+    assert f"curve of 1 point, left out: Pong-rf-s2 ({single})" in study.issues
+    finals = tables.final_returns(study).set_index("env")
+    assert finals.loc["Pong", "seeds"] == 1 and finals.loc["Pong", "mean"] == pytest.approx(3.0)
+    grid_end = study.curves.frames.max()
+    assert grid_end == 4 * 300  # the grid is not cut to the short run's 800 frames
