@@ -19,8 +19,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from analysis.load import Study  # noqa: E402
-from analysis.stats import aligned, frame_grid, iqm, mean_se, stratified_bootstrap_ci  # noqa: E402
-from analysis.tables import RANDOM, RETURN, final_values  # noqa: E402
+from analysis.stats import aligned, frame_grid, iqm, mean_se, normalize, stratified_bootstrap_ci  # noqa: E402
+from analysis.tables import RANDOM, RETURN, normalisation  # noqa: E402
 
 COLORS = {"pixels": "tab:green", "rf": "tab:blue", "idf": "tab:orange", "vae": "tab:purple",
           "random": "tab:gray", "extrinsic": "tab:red", "ext_int": "tab:brown"}  # fmt: skip
@@ -108,9 +108,8 @@ def iqm_curves(study: Study, metric: str = RETURN, points: int = 40, reps: int =
     random baseline are left out. Needs every game to share the frame budget (grid = shortest run).
     """
     runs = study.finished()
-    finals = final_values(study, metric)
-    means = finals.groupby(["env", "method"]).final.mean()
-    envs = sorted(e for e in runs.env.unique() if (e, RANDOM) in means)
+    scales = normalisation(study, metric)
+    envs = sorted(scales)
     methods = [m for m in _methods(study, None) if m != RANDOM]
     if not envs or not methods:
         return None
@@ -123,9 +122,7 @@ def iqm_curves(study: Study, metric: str = RETURN, points: int = 40, reps: int =
         for env in envs:
             ids = runs[(runs.env == env) & (runs.method == method)].run_id.tolist()
             if ids:
-                random, best = means[(env, RANDOM)], means[env].max()
-                span = best - random if best - random > 0 else 1.0
-                per_game[env] = (aligned(curves, ids, metric, grid) - random) / span  # (seeds, points)
+                per_game[env] = normalize(aligned(curves, ids, metric, grid), *scales[env])  # (seeds, points)
         if not per_game:
             continue
         point, low, high = np.full(len(grid), np.nan), np.full(len(grid), np.nan), np.full(len(grid), np.nan)

@@ -100,6 +100,10 @@ def probability_of_improvement(x: dict[str, np.ndarray], y: dict[str, np.ndarray
 
 
 def normalize(score: np.ndarray | float, random: float, best: float) -> np.ndarray:
-    """0 = the random agent, 1 = the best mean final score of any method in the study on that game."""
-    span = best - random
-    return (np.asarray(score, float) - random) / (span if span > 0 else 1.0)
+    """0 = the random agent, 1 = the best mean final score of any method in the study on that game.
+
+    Only defined when best > random (analysis.tables.normalisation leaves the other games out).
+    """
+    if not best > random:
+        raise ValueError(f"no 0-to-1 scale: the best score {best} does not exceed the random agent's {random}")
+    return (np.asarray(score, float) - random) / (best - random)

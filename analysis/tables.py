@@ -115,28 +115,44 @@ def extrinsic_vs_intrinsic(study: Study, metric: str = RETURN) -> pd.DataFrame:
     return finals[finals.method.isin(["extrinsic", "ext_int"])].reset_index(drop=True)
 
 
-def normalized_finals(study: Study, metric: str = RETURN) -> tuple[dict[str, dict[str, np.ndarray]], list[str]]:
-    """method -> game -> the seeds' final scores, normalised per game (0 = random, 1 = best method's mean).
+NORMALISED = "0 = the random agent, 1 = the best method's mean final score on that game"
 
-    Games without a random baseline cannot be normalised and are left out (returned as the second value).
+
+def normalisation(study: Study, metric: str = RETURN) -> dict[str, tuple[float, float]]:
+    """game -> (random's mean final score, the best method's), for the games a score can be normalised on.
+
+    A game without a random run, or on which no method beats the random agent (random is the best,
+    or the only method), has no 0-to-1 scale: it is left out of every normalised score, never mixed
+    in as raw game points, and listed in the study's issues.
     """
-    finals = final_values(study, metric)
-    means = finals.groupby(["env", "method"]).final.mean()
-    out: dict[str, dict[str, np.ndarray]] = {}
-    skipped = []
-    for env, group in finals.groupby("env"):
+    means = final_values(study, metric).groupby(["env", "method"]).final.mean()
+    scales = {}
+    for env in sorted(means.index.get_level_values("env").unique()):
         if (env, RANDOM) not in means:
-            skipped.append(env)
+            note = f"{env}: no random run, so no normalised score; left out of the IQM"
+        elif means[env].max() <= means[(env, RANDOM)]:
+            note = f"{env}: no method beats the random agent, so no normalised score; left out of the IQM"
+        else:
+            scales[env] = (float(means[(env, RANDOM)]), float(means[env].max()))
             continue
-        random, best = means[(env, RANDOM)], means[env].max()
-        for method, runs in group.groupby("method"):
-            out.setdefault(method, {})[env] = normalize(runs.final.values, random, best)
-    return out, skipped
+        if note not in study.issues:
+            study.issues.append(note)
+    return scales
+
+
+def normalized_finals(study: Study, metric: str = RETURN) -> dict[str, dict[str, np.ndarray]]:
+    """method -> game -> the seeds' final scores, normalised per game (see `normalisation`)."""
+    scales = normalisation(study, metric)
+    out: dict[str, dict[str, np.ndarray]] = {}
+    for (env, method), runs in final_values(study, metric).groupby(["env", "method"]):
+        if env in scales:
+            out.setdefault(method, {})[env] = normalize(runs.final.values, *scales[env])
+    return out
 
 
 def aggregate(study: Study, metric: str = RETURN, reps: int = 2000, seed: int = 0) -> pd.DataFrame:
     """IQM of normalised final scores over games x seeds, with a stratified-bootstrap 95% interval."""
-    scores, _ = normalized_finals(study, metric)
+    scores = normalized_finals(study, metric)
     rows = []
     for method, per_game in sorted(scores.items()):
         point, low, high = stratified_bootstrap_ci(per_game, iqm, reps=reps, seed=seed)
@@ -209,4 +225,6 @@ def aggregate_md(df: pd.DataFrame) -> str:
          "IQM (normalised)": [f"{p:.2f} [{lo:.2f}, {hi:.2f}]"
                               for p, lo, hi in zip(df.iqm, df.ci_low, df.ci_high, strict=True)]}
     )  # fmt: skip
-    return markdown(view)
+    note = (f"Normalised: {NORMALISED}. Games without a random run, or where no method beats it, are "
+            "left out (listed under Issues).\n\n")  # fmt: skip
+    return note + markdown(view)

@@ -62,6 +62,8 @@ def test_probability_of_improvement_counts_ties_as_half():
 
 def test_normalize():
     assert stats.normalize(np.array([1.0, 3.0, 5.0]), random=1.0, best=5.0).tolist() == [0.0, 0.5, 1.0]
+    with pytest.raises(ValueError, match="no 0-to-1 scale"):
+        stats.normalize(np.array([1.0]), random=5.0, best=5.0)  # random is the best: undefined, not raw points
 
 
 # -- synthetic studies logged through the project's tracking code ----------------------------------
@@ -223,15 +225,17 @@ def test_extrinsic_vs_intrinsic_table(study_store):
 def test_iqm_of_normalised_finals(study_store):
     uri, parent = study_store
     study = load_study(parent.info.run_id, uri)
-    scores, skipped = tables.normalized_finals(study)
-    assert skipped == ["Seaquest"]  # no random baseline there
-    # Pong: random 1, best mean 7 (idf) -> rf finals {4, 2} -> {0.5, 1/6}; Breakout: random 5, best 5 (random).
+    scores = tables.normalized_finals(study)
+    # Pong: random 1, best mean 7 (idf) -> rf finals {4, 2} -> {0.5, 1/6}.
     assert sorted(scores["rf"]["Pong"]) == pytest.approx([1 / 6, 0.5])
     assert sorted(scores["idf"]["Pong"]) == pytest.approx([5 / 6, 7 / 6])
-    span = 1.0  # Breakout's best mean is random's own: no span, so the score is the raw difference
-    assert sorted(scores["rf"]["Breakout"]) == pytest.approx([(1 - 5) / span, (3 - 5) / span])
+    # Breakout: random (5) is the best method, so there is no 0-to-1 scale; Seaquest has no random run.
+    # Both are left out and said so, never mixed in as raw points.
+    assert "Breakout" not in scores["rf"] and "Seaquest" not in scores.get("extrinsic", {})
+    assert "Breakout: no method beats the random agent, so no normalised score; left out of the IQM" in study.issues
+    assert "Seaquest: no random run, so no normalised score; left out of the IQM" in study.issues
     agg = tables.aggregate(study, reps=200).set_index("method")
-    assert agg.loc["rf", "iqm"] == pytest.approx(np.mean(sorted([1 / 6, 0.5, -4.0, -2.0])[1:3]))
+    assert agg.loc["rf", "games"] == 1 and agg.loc["rf", "iqm"] == pytest.approx(np.mean([1 / 6, 0.5]))
     assert agg.loc["rf", "ci_low"] <= agg.loc["rf", "iqm"] <= agg.loc["rf", "ci_high"]
 
 

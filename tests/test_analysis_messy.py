@@ -125,3 +125,16 @@ def test_short_and_one_point_runs_are_listed_and_left_out(client, store):
     assert finals.loc["Pong", "seeds"] == 1 and finals.loc["Pong", "mean"] == pytest.approx(3.0)
     grid_end = study.curves.frames.max()
     assert grid_end == 4 * 300  # the grid is not cut to the short run's 800 frames
+
+
+def test_a_game_with_only_random_runs_is_never_mixed_into_normalised_scores(client, store):
+    parent = sweep_parent(client, params={"env.game": "Pong,Breakout"})
+    public_run(client, parent, "Pong", 0, [1.0, 1.0, 1.0], agent="random", feat="none")
+    public_run(client, parent, "Pong", 0, [1.0, 2.0, 5.0])
+    public_run(client, parent, "Breakout", 0, [40.0, 40.0, 40.0], agent="random", feat="none")
+    study = load_study(parent.info.run_id, store)
+    scores = tables.normalized_finals(study)
+    assert {m: sorted(games) for m, games in scores.items()} == {"random": ["Pong"], "rf": ["Pong"]}
+    assert scores["rf"]["Pong"].tolist() == [1.0] and scores["random"]["Pong"].tolist() == [0.0]
+    assert "Breakout: no method beats the random agent, so no normalised score; left out of the IQM" in study.issues
+    assert tables.aggregate(study, reps=50).set_index("method").loc["rf", "iqm"] == pytest.approx(1.0)
