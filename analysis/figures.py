@@ -8,6 +8,8 @@ by adding a FigureSpec for its own metric (e.g. episode length for two-player Po
 from __future__ import annotations
 
 import math
+import re
+import textwrap
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -17,6 +19,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from analysis.load import Study  # noqa: E402
 from analysis.stats import aligned, frame_grid, iqm, mean_se, normalize, stratified_bootstrap_ci  # noqa: E402
@@ -50,7 +53,34 @@ def _grid(n: int) -> tuple[int, int]:
     return math.ceil(n / cols), cols
 
 
-XLABELS = {"frames": "frames", "grad_updates": "gradient updates"}
+XLABELS = {"frames": "frames (millions)", "grad_updates": "gradient updates"}
+XSCALE = {"frames": 1e6}  # the paper's axes count frames in millions
+
+
+def display_name(study: Study) -> str:
+    """The study's name for a title: each sweep's name without its hash (atari48, not atari48-9c691f5ed7ae)."""
+    parts = [re.sub(r"-[0-9a-f]{12}$", "", part) for part in study.name.split(" + ")]
+    return " + ".join("sweep" if part == "config" else part for part in parts)
+
+
+def _axes_style(ax, x: str, metric: str) -> None:
+    ax.set_xlabel(XLABELS.get(x, x), fontsize=8)
+    ax.set_ylabel(LABELS.get(metric, metric), fontsize=8)
+    ax.tick_params(labelsize=7)
+    ax.xaxis.set_major_locator(MaxNLocator(nbins=4))  # a few short labels: they never overlap
+    ax.yaxis.set_major_locator(MaxNLocator(nbins=5))
+
+
+def _plot_mean(ax, grid: np.ndarray, mean: np.ndarray, se: np.ndarray, n: np.ndarray, label: str, style: dict):
+    """The mean with its band; markers when it has too few points to show as a line; the seed count
+    written where it changes along x (runs of different lengths)."""
+    few = np.isfinite(mean).sum() <= 2
+    ax.plot(grid, mean, label=label, lw=1.5, marker="o" if few else None, ms=4, **style)
+    if np.isfinite(se).any():
+        ax.fill_between(grid, mean - se, mean + se, color=style["color"], alpha=0.25, lw=0)
+    for i in np.flatnonzero(np.diff(n) != 0) + 1:
+        if n[i] > 0 and np.isfinite(mean[i]):
+            ax.annotate(f"n={int(n[i])}", (grid[i], mean[i]), fontsize=6, color=style["color"])
 
 
 def panels(study: Study, metric: str = RETURN, methods: list[str] | None = None, points: int = 100, x: str = "frames"):
@@ -74,14 +104,10 @@ def panels(study: Study, metric: str = RETURN, methods: list[str] | None = None,
                 continue
             grid = frame_grid(curves, ids, points)
             mean, se, n = mean_se(aligned(curves, ids, metric, grid))
-            style = _style(method, used)
-            ax.plot(grid, mean, label=f"{method} ({len(ids)})", lw=1.5, **style)
-            if np.isfinite(se).any():
-                ax.fill_between(grid, mean - se, mean + se, color=style["color"], alpha=0.25, lw=0)
+            label = f"{method} ({len(ids)})"
+            _plot_mean(ax, grid / XSCALE.get(x, 1.0), mean, se, n, label, _style(method, used))
         ax.set_title(env, fontsize=10)
-        ax.set_xlabel(XLABELS.get(x, x), fontsize=8)
-        ax.set_ylabel(LABELS.get(metric, metric), fontsize=8)
-        ax.tick_params(labelsize=7)
+        _axes_style(ax, x, metric)
     for ax in axes.flat[len(envs) :]:
         ax.set_visible(False)
     by_label: dict[str, Any] = {}
@@ -96,7 +122,8 @@ def panels(study: Study, metric: str = RETURN, methods: list[str] | None = None,
         frameon=False,
         fontsize=8,
     )
-    fig.suptitle(f"{study.name}: {LABELS.get(metric, metric)} (mean ± s.e. over seeds)", fontsize=11)
+    title = f"{display_name(study)}: {LABELS.get(metric, metric)} (mean ± s.e. over seeds)"
+    fig.suptitle("\n".join(textwrap.wrap(title, width=int(38 * cols))), fontsize=11)  # never wider than the figure
     fig.tight_layout(rect=(0, 0.04 + 0.03 * math.ceil(len(by_label) / 4), 1, 0.96))
     return fig
 
@@ -132,11 +159,12 @@ def iqm_curves(study: Study, metric: str = RETURN, points: int = 40, reps: int =
             if scores:
                 point[j], low[j], high[j] = stratified_bootstrap_ci(scores, iqm, reps=reps, seed=seed)
         style = _style(method, used)
-        ax.plot(grid, point, label=method, **style)
-        ax.fill_between(grid, low, high, color=style["color"], alpha=0.25, lw=0)
-    ax.set_xlabel("frames")
-    ax.set_ylabel("IQM normalised score")
-    ax.set_title(f"{study.name}: IQM over {len(envs)} games (95% CI)", fontsize=10)
+        ax.plot(grid / XSCALE["frames"], point, label=method, **style)
+        ax.fill_between(grid / XSCALE["frames"], low, high, color=style["color"], alpha=0.25, lw=0)
+    _axes_style(ax, "frames", metric)
+    ax.set_ylabel("IQM normalised score", fontsize=8)
+    title = f"{display_name(study)}: IQM over {len(envs)} games (95% CI)"
+    ax.set_title("\n".join(textwrap.wrap(title, width=45)), fontsize=10)
     ax.legend(frameon=False, fontsize=8)
     fig.tight_layout()
     return fig

@@ -249,7 +249,9 @@ def test_figures_structure(study_store):
     assert len(by_title["Pong"].get_lines()) == 3  # rf, idf, random
     assert len(by_title["Pong"].collections) == 3  # one standard-error band each (2 seeds)
     assert {line.get_label().split(" ")[0] for line in by_title["Seaquest"].get_lines()} == {"extrinsic", "ext_int"}
-    assert by_title["Pong"].get_xlabel() == "frames" and by_title["Pong"].get_ylabel() == "extrinsic return"
+    assert by_title["Pong"].get_xlabel() == "frames (millions)" and by_title["Pong"].get_ylabel() == "extrinsic return"
+    assert by_title["Pong"].get_lines()[0].get_xdata().max() == pytest.approx(4 * 1000 / 1e6)  # frames in millions
+    assert fig._suptitle.get_text().startswith("sweep: extrinsic return")  # config-<hash> reads as "sweep"
     pong_rf = next(line for line in by_title["Pong"].get_lines() if line.get_label().startswith("rf"))
     y = pong_rf.get_ydata()
     assert np.nanmax(y) == pytest.approx(3.0)  # mean of the two seeds' finals

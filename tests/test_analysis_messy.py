@@ -3,6 +3,7 @@
 
 import json
 
+import pandas as pd
 import pytest
 from mlflow import MlflowClient
 from mlflow.entities import Metric, Param
@@ -138,3 +139,14 @@ def test_a_game_with_only_random_runs_is_never_mixed_into_normalised_scores(clie
     assert scores["rf"]["Pong"].tolist() == [1.0] and scores["random"]["Pong"].tolist() == [0.0]
     assert "Breakout: no method beats the random agent, so no normalised score; left out of the IQM" in study.issues
     assert tables.aggregate(study, reps=50).set_index("method").loc["rf", "iqm"] == pytest.approx(1.0)
+
+
+def test_titles_use_the_sweeps_names_not_their_hashes():
+    from analysis.figures import display_name
+    from analysis.load import Study
+
+    def named(name):
+        return display_name(Study(name, pd.DataFrame(), pd.DataFrame()))
+
+    assert named("atari48-9c691f5ed7ae + fig2_mario-0123456789ab") == "atari48 + fig2_mario"
+    assert named("config-50a1df546c1b") == "sweep" and named("curiosity") == "curiosity"
