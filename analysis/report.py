@@ -9,7 +9,7 @@ import matplotlib.pyplot as plt
 import pandas as pd
 from mlflow import MlflowClient
 
-from analysis import tables
+from analysis import paper, tables
 from analysis.figures import FIGURES
 from analysis.load import Study
 
@@ -34,7 +34,7 @@ def build(study: Study, out: Path, reps: int = 2000) -> dict[str, list[Path]]:
     sections.append(_table(out, "final_returns", finals, tables.by_game_md(finals)))
     if tables.RANDOM in methods and methods - {tables.RANDOM}:
         wins = tables.win_rates(study)
-        sections.append(_table(out, "win_rates", wins, tables.win_rates_md(wins)))
+        sections.append(_table(out, "win_rates", wins, tables.win_rates_md(wins) + _paper_win_rates(study, wins)))
         details = [tables.compare(study, m, tables.RANDOM) for m in sorted(methods - {tables.RANDOM})]
         pd.concat([d for d in details if not d.empty] or details[:1]).to_csv(out / "win_rates_by_game.csv", index=False)
         agg = tables.aggregate(study, reps=reps)
@@ -44,10 +44,13 @@ def build(study: Study, out: Path, reps: int = 2000) -> dict[str, list[Path]]:
         poi = tables.improvement(study, "idf", "rf")
         h2h["p_improvement"] = poi
         md = tables.head_to_head_md(h2h) + f"\nProbability of improvement P(idf > rf) over games: {poi:.2f}\n"
+        md += (f"\nThe paper: IDF better than RF on {paper.IDF_BETTER_THAN_RF:.0%} of the games "
+               f"({paper.WIN_RATES_BUDGET}); ours: {_budget(study)}.\n")  # fmt: skip
         sections.append(_table(out, "idf_vs_rf", h2h, md))
     if methods & {"extrinsic", "ext_int"}:
         ext = tables.extrinsic_vs_intrinsic(study)
-        sections.append(_table(out, "extrinsic_vs_intrinsic", ext, tables.by_game_md(ext, SPARSE_LABELS)))
+        md = tables.by_game_md(ext, SPARSE_LABELS) + _paper_sparse(study, ext)
+        sections.append(_table(out, "extrinsic_vs_intrinsic", ext, md))
 
     figures = []
     for spec in FIGURES:
@@ -65,6 +68,41 @@ def build(study: Study, out: Path, reps: int = 2000) -> dict[str, list[Path]]:
         "figures": sorted(out.glob("*.png")) + sorted(out.glob("*.pdf")),
         "report": [out / "report.md"],
     }
+
+
+def _budget(study: Study) -> str:
+    """The study's budget in frames (agent steps x frame skip), as the paper states its own."""
+    runs = study.finished()
+    if runs.empty or runs.total_steps.isna().all():
+        return "budget unknown"
+    frames = sorted({int(s) * int(k) for s, k in zip(runs.total_steps, runs.frame_skip, strict=True) if s == s})
+    games = runs.env.nunique()
+    return f"{games} game{'s' * (games != 1)}, {' / '.join(f'{f:,}' for f in frames)} frames per run"
+
+
+def _paper_win_rates(study: Study, wins: pd.DataFrame) -> str:
+    lines = [f"\nThe paper ({paper.WIN_RATES_BUDGET}) beside ours ({_budget(study)}):\n",
+             "| method | paper: most of training | ours | paper: at the end | ours |",
+             "|---|---|---|---|---|"]  # fmt: skip
+    ours = wins.set_index("method")
+    for method, published in paper.WIN_RATES.items():
+        if method in ours.index:
+            row = ours.loc[method]
+            lines.append(f"| {method} | {published['most']:.0%} | {row.win_rate_most:.0%} | "
+                         f"{published['end']:.0%} | {row.win_rate_end:.0%} |")  # fmt: skip
+    return "\n".join(lines) + "\n" if len(lines) > 3 else ""
+
+
+def _paper_sparse(study: Study, ext: pd.DataFrame) -> str:
+    games = [g for g in sorted(set(ext.env)) if any(g in paper.SPARSE[m] for m in paper.SPARSE)]
+    if not games:
+        return ""
+    lines = [f"\nThe paper ({paper.SPARSE_BUDGET}) beside ours ({_budget(study)}):\n",
+             "| | " + " | ".join(games) + " |", "|---|" + "---|" * len(games)]  # fmt: skip
+    for method, label in SPARSE_LABELS.items():
+        cells = [tables.fmt(*paper.SPARSE[method][g]) if g in paper.SPARSE[method] else "–" for g in games]
+        lines.append(f"| {label} (paper) | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 TITLES = {

@@ -327,6 +327,10 @@ def test_report_and_logging_to_the_parent_run(study_store, tmp_path):
     }
     page = (tmp_path / "report" / "report.md").read_text()
     assert "| rf | 1/2 (50%) | 1/2 (50%) |" in page and "![returns](returns.png)" in page
+    # The paper beside us, each with its budget (the synthetic runs: 256 agent steps x frame skip 4).
+    assert "The paper (48 Atari games, the paper's full runs) beside ours (3 games, 1,024 frames per run)" in page
+    assert "| rf | 67% | 50% | 70% | 50% |" in page and "| idf | 71% | 50% | 75% | 50% |" in page
+    assert "The paper: IDF better than RF on 55% of the games" in page
     assert log_to_parents(study, tmp_path / "report") == [parent.info.run_id]
     logged = {a.path for a in MlflowClient(uri).list_artifacts(parent.info.run_id, "analysis")}
     assert {"analysis/report.md", "analysis/win_rates.csv", "analysis/returns.png"} <= logged
