@@ -27,6 +27,7 @@ from curiosity.schema import CHECKPOINT_TAG, CURVE_ARTIFACT, CURVE_INDEX, VOLATI
 log = logging.getLogger(__name__)
 
 RUN_ID = re.compile(r"^[0-9a-f]{32}$")
+RETURN_METRIC = "ext/return_mean"  # the tables' default metric: a run whose final value is NaN is left out
 # Group options on the command line map to these params (each option file sets them to its own name).
 GROUP_PARAMS = {"feat": "feat.kind", "agent": "agent.name", "scale": "scale.name"}
 
@@ -164,7 +165,7 @@ def _cache_key(run: Run) -> str:
 
 
 def load_curve(client: MlflowClient, run: Run, cache: Path | None) -> pd.DataFrame:
-    """The run's curve as a long frame, from the cache, the CSV artifact, or the metric history."""
+    """The run's curve as a long frame (NaN points kept), from the cache, the CSV artifact, or the metric history."""
     path = cache / _cache_key(run) if cache else None
     if path is not None and path.exists():
         return pd.read_parquet(path)
@@ -181,7 +182,6 @@ def load_curve(client: MlflowClient, run: Run, cache: Path | None) -> pd.DataFra
     index = [c for c in (*CURVE_INDEX, "grad_updates") if c in wide]
     long = wide.melt(id_vars=index, var_name="metric", value_name="value")
     long.insert(0, "run_id", run.info.run_id)
-    long = long.dropna(subset=["value"])
     if path is not None and run.info.status != "RUNNING":
         path.parent.mkdir(parents=True, exist_ok=True)
         long.to_parquet(path, index=False)
@@ -328,6 +328,7 @@ def load_study(
     empty = pd.DataFrame(columns=["run_id", *CURVE_INDEX, "metric", "value"])
     curves_df = pd.concat(curves, ignore_index=True) if curves else empty
     runs, broken = drop_broken_runs(runs, curves_df)
+    curves_df = curves_df.dropna(subset=["value"])
     issues += broken
     curves_df = curves_df[curves_df.run_id.isin(runs.run_id)]
     return Study(name, runs, curves_df, issues, [p.info.run_id for p in parents], uri)
@@ -335,13 +336,18 @@ def load_study(
 
 def drop_broken_runs(runs: pd.DataFrame, curves: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
     """FINISHED runs whose curve cannot stand beside the others leave the study, each listed: a curve of
-    one point (no line, no band), or one that ends before the run's budget (it would cut every
-    comparison's common frame grid short)."""
-    last, points = curves.groupby("run_id").step.max(), curves.groupby("run_id").step.nunique()
+    one point (no line, no band), one that ends before the run's budget (it would cut every
+    comparison's common frame grid short), or a return that ends in NaN (its final value is unknown)."""
+    finite = curves.dropna(subset=["value"])
+    last, points = finite.groupby("run_id").step.max(), finite.groupby("run_id").step.nunique()
+    returns = curves[curves.metric == RETURN_METRIC].sort_values("step")
+    tail = returns.groupby("run_id").value.agg(lambda v: bool(v.notna().any() and pd.isna(v.iloc[-1])))
     dropped, issues = [], []
     for row in runs[runs.status == "FINISHED"].itertuples():
         end, n = last.get(row.run_id), int(points.get(row.run_id, 0))
-        if n <= 1:
+        if tail.get(row.run_id, False):
+            issues.append(f"{RETURN_METRIC} ends in NaN, left out: {row.run_name} ({row.run_id})")
+        elif n <= 1:
             issues.append(f"curve of {n} point{'s' * (n != 1)}, left out: {row.run_name} ({row.run_id})")
         elif row.total_steps and end < row.total_steps:
             issues.append(f"short run, left out: {row.run_name} ({row.run_id}) ends at step {int(end)} "

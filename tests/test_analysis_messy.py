@@ -162,3 +162,15 @@ def test_the_sparse_reward_table_shows_the_papers_numbers_beside_ours(client, st
     page = (tmp_path / "out" / "report.md").read_text()
     assert "The paper (100 million frames, 3 seeds) beside ours (1 game, 1,200 frames per run)" in page
     assert "| Ext only (paper) | 0.00 ± 0.00 |" in page and "| Ext + Int (paper) | 416.00 ± 416.00 |" in page
+
+
+def test_a_return_that_ends_in_nan_is_listed_and_left_out(client, store):
+    parent = sweep_parent(client, params={"env.game": "Pong"}, overrides="feat=rf seed=0,1")
+    public_run(client, parent, "Pong", 0, [1.0, 2.0, 3.0])
+    broken = public_run(client, parent, "Pong", 1, [1.0, 90.0, float("nan")])
+    study = load_study(parent.info.run_id, store)
+    assert f"ext/return_mean ends in NaN, left out: Pong-rf-s1 ({broken})" in study.issues
+    finals = tables.final_returns(study).set_index("env")
+    assert finals.loc["Pong", "seeds"] == 1 and finals.loc["Pong", "mean"] == pytest.approx(
+        3.0
+    )  # not 90, its last finite
