@@ -3,7 +3,6 @@
 import ast
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
@@ -43,6 +42,6 @@ def test_no_function_outside_the_tests_is_longer_than_a_screen():
 
 def test_nothing_points_outside_the_repository():
     files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
-    here = Path(__file__).relative_to(ROOT).as_posix()
-    found = [f for f in files if f != here and (ROOT / f).is_file() and b"../shared" in (ROOT / f).read_bytes()]
+    outside = b"../" + b"shared"  # the reference folder beside the checkout, which users do not have
+    found = [f for f in files if (ROOT / f).is_file() and outside in (ROOT / f).read_bytes()]
     assert not found, found
