@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Installs curiosity into ./.venv (created if missing). Safe to re-run.
-#   bash install.sh             Python packages: torch, the project, its launchers and test tools
+#   bash install.sh             Python packages: torch, the project, its launchers and test tools,
+#                               and Mesa's OpenGL/EGL from Debian where missing (the 3-D maze)
 #   bash install.sh --services  also the Debian packages the service tests start on 127.0.0.1
 #                               (PostgreSQL, SLURM with munge); needs root and apt-get
 # torch==2.13.0 goes first: it is a CPU wheel on this project's machines, and an unpinned torch
@@ -13,6 +14,17 @@ if [ "${1:-}" = "--services" ]; then
   apt-get update -qq
   apt-get install -y -qq postgresql slurm-wlm munge > /dev/null
   echo "installed PostgreSQL, SLURM and munge"
+fi
+# The 3-D maze renders with OpenGL, headless through Mesa's EGL: install those libraries where missing.
+libs=$(ldconfig -p)
+if ! grep -q "libEGL_mesa.so.0" <<< "$libs" || ! grep -q "libGLU.so.1" <<< "$libs"; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get > /dev/null; then
+    DEBIAN_FRONTEND=noninteractive apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libglu1-mesa > /dev/null
+    echo "installed Mesa's OpenGL and EGL (for env=maze)"
+  else
+    echo "env=maze needs OpenGL with EGL: install libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libglu1-mesa (as root)" >&2
+  fi
 fi
 PYTHON=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PYTHON" -m venv .venv

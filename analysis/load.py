@@ -22,7 +22,15 @@ from mlflow import MlflowClient
 from mlflow.entities import Run
 from mlflow.exceptions import MlflowException
 
-from curiosity.schema import CHECKPOINT_TAG, CURVE_ARTIFACT, CURVE_INDEX, VOLATILE_KEYS, TrackingConfig, tracking_uri
+from curiosity.schema import (
+    ALSO_IN_SWEEP_TAG,
+    CHECKPOINT_TAG,
+    CURVE_ARTIFACT,
+    CURVE_INDEX,
+    VOLATILE_KEYS,
+    TrackingConfig,
+    tracking_uri,
+)
 
 log = logging.getLogger(__name__)
 
@@ -70,11 +78,12 @@ def resolve_target(client: MlflowClient, target: str) -> tuple[list[Run], str, R
     if RUN_ID.match(target):
         parent = _sweep_parent(client, target)
         runs = client.search_runs(ids, f"tags.mlflow.parentRunId = '{target}'", max_results=50000)
-        return runs, parent.data.tags.get("sweep", target), parent
+        return runs + _shared_runs(client, ids, [target]), parent.data.tags.get("sweep", target), parent
     if ids:
         parents = client.search_runs(ids, f"tags.sweep = '{target}' and tags.is_sweep = 'true'")
         if parents:
             runs = client.search_runs(ids, f"tags.sweep = '{target}'", max_results=50000)
+            runs += _shared_runs(client, ids, [p.info.run_id for p in parents])
             return [r for r in runs if r.data.tags.get("is_sweep") != "true"], target, parents[0]
     experiment = client.get_experiment_by_name(target)
     if experiment is not None:
@@ -85,6 +94,15 @@ def resolve_target(client: MlflowClient, target: str) -> tuple[list[Run], str, R
         f"no sweep, parent run or experiment named {target!r} in {client.tracking_uri}. "
         f"Sweeps: {', '.join(sweeps) or 'none'}. Experiments: {', '.join(e.name for e in experiments) or 'none'}"
     )
+
+
+def _shared_runs(client: MlflowClient, ids: list[str], parents: list[str]) -> list[Run]:
+    """Runs another sweep made that these sweeps found already finished and so count as theirs."""
+    runs: list[Run] = []
+    for parent in parents:
+        tag = ALSO_IN_SWEEP_TAG.format(parent)
+        runs += client.search_runs(ids, f"tags.`{tag}` = 'true'", max_results=50000)
+    return runs
 
 
 def _sweep_parent(client: MlflowClient, run_id: str) -> Run:
@@ -147,6 +165,7 @@ def run_row(run: Run) -> dict:
         "run_key": tags.get("run_key", ""),
         "sweep": tags.get("sweep", ""),
         "parent_run_id": tags.get("mlflow.parentRunId", ""),
+        "shared_with": " ".join(sorted(k.split(".", 1)[1] for k in tags if k.startswith(ALSO_IN_SWEEP_TAG[:-2]))),
         "total_steps": int(float(params.get("scale.total_steps", "nan"))) if "scale.total_steps" in params else None,
         "frame_skip": int(params.get("env.frame_skip", 1)),
         "setting": setting_of(params),
@@ -237,12 +256,18 @@ def _matches(row: dict, cell: dict[str, str]) -> bool:
     return all(_same(row.get(f"config.{k}"), v) for k, v in cell.items() if not (random and k.startswith("feat.")))
 
 
+def _sweeps_of(row: dict) -> tuple[str, ...]:
+    """The parent runs a run counts for: its own, and each sweep that found it already finished."""
+    return (row["parent_run_id"], *row["shared_with"].split())
+
+
 def missing_cells(runs: pd.DataFrame, parents: list[Run]) -> list[str]:
     """The cells of each sweep's grid that no run of it fills."""
     issues = []
     rows = runs.to_dict("records")
     for parent in parents:
-        sweep = rows if len(parents) == 1 else [r for r in rows if r["parent_run_id"] == parent.info.run_id]
+        mine = parent.info.run_id
+        sweep = rows if len(parents) == 1 else [r for r in rows if mine in _sweeps_of(r)]
         missing = [c for c in expected_cells(parent) if not any(_matches(r, c) for r in sweep)]
         for cell in missing:
             issues.append("missing cell (no run): " + " ".join(f"{k}={v}" for k, v in cell.items()))
@@ -359,4 +384,5 @@ def drop_broken_runs(runs: pd.DataFrame, curves: pd.DataFrame) -> tuple[pd.DataF
 
 
 RUN_COLUMNS = ("run_id", "run_name", "status", "env", "feat", "agent", "method", "seed", "scale", "run_key", "sweep",
-               "parent_run_id", "total_steps", "frame_skip", "setting", "start_time", "end_time", "error")  # fmt: skip
+               "parent_run_id", "shared_with", "total_steps", "frame_skip", "setting", "start_time", "end_time",
+               "error")  # fmt: skip

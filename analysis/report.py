@@ -47,7 +47,7 @@ def build(study: Study, out: Path, reps: int = 2000) -> dict[str, list[Path]]:
         md += (f"\nThe paper: IDF better than RF on {paper.IDF_BETTER_THAN_RF:.0%} of the games "
                f"({paper.WIN_RATES_BUDGET}); ours: {_budget(study)}.\n")  # fmt: skip
         sections.append(_table(out, "idf_vs_rf", h2h, md))
-    if methods & {"extrinsic", "ext_int"}:
+    if any(tables.is_sparse_method(m) for m in methods):
         ext = tables.extrinsic_vs_intrinsic(study)
         md = tables.by_game_md(ext, SPARSE_LABELS) + _paper_sparse(study, ext)
         sections.append(_table(out, "extrinsic_vs_intrinsic", ext, md))

@@ -110,9 +110,14 @@ def head_to_head(study: Study, a: str = "idf", b: str = "rf", metric: str = RETU
 
 
 def extrinsic_vs_intrinsic(study: Study, metric: str = RETURN) -> pd.DataFrame:
-    """The sparse-reward table: mean and standard error over seeds at the end, for extrinsic and ext_int."""
+    """The sparse-reward table: mean and standard error over seeds at the end, for extrinsic and ext_int
+    (and their variants by setting, e.g. the maze's 'ext_int (feat.kind=idf)')."""
     finals = final_returns(study, metric)
-    return finals[finals.method.isin(["extrinsic", "ext_int"])].reset_index(drop=True)
+    return finals[finals.method.map(is_sparse_method)].reset_index(drop=True)
+
+
+def is_sparse_method(method: str) -> bool:
+    return method.split(" (")[0] in ("extrinsic", "ext_int")
 
 
 NORMALISED = "0 = the random agent, 1 = the best method's mean final score on that game"

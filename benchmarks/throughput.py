@@ -4,6 +4,7 @@
     python benchmarks/throughput.py --feats rf --precision fp32 --num-envs 32
     python benchmarks/throughput.py --storage --numerics   # also the 2048-env storage figure and the bf16 check
     python benchmarks/throughput.py --env mario --feats rf --num-envs 64   # Super Mario Bros 1-1 (or pong2p)
+    python benchmarks/throughput.py --env maze --feats rf --num-envs 32 --num-steps 512 --epochs 8   # the 3-D maze
     python benchmarks/throughput.py --quick                # seconds; what the test runs
 
 For each feat (each in a fresh process, so peak memory is its own), after one warm-up update:
@@ -50,17 +51,29 @@ def peak_rss_mb(pids: list[int]) -> float:
 
 
 def env_config(args):
-    from curiosity.config import AtariConfig, MarioConfig, Pong2PConfig
+    from curiosity.config import AtariConfig, MarioConfig, MazeConfig, Pong2PConfig
 
     configs = {"atari": lambda: AtariConfig(game=args.game), "mario": lambda: MarioConfig(level=args.level),
-               "pong2p": Pong2PConfig}  # fmt: skip
+               "pong2p": Pong2PConfig, "maze": MazeConfig}  # fmt: skip
     if args.env not in configs:
         raise SystemExit(f"--env {args.env!r}: choose one of {', '.join(configs)}")
     return configs[args.env]()
 
 
 def env_label(args) -> str:
-    return {"atari": args.game, "mario": f"Mario-{args.level}", "pong2p": "Pong2P"}[args.env]
+    return {"atari": args.game, "mario": f"Mario-{args.level}", "pong2p": "Pong2P", "maze": "Maze"}[args.env]
+
+
+def torch_setup(args):
+    """Threads, seed and TF32 as the trainer sets them; returns the device."""
+    import torch
+
+    from curiosity.trainer import resolve_device, set_tf32
+
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    set_tf32(args.tf32)
+    return resolve_device(args.device)
 
 
 def measure(args) -> dict:
@@ -74,11 +87,8 @@ def measure(args) -> dict:
     from curiosity.ppo import learn
     from curiosity.reward import RewardNormalizer
     from curiosity.rollout import RolloutCollector
-    from curiosity.trainer import resolve_device
 
-    torch.set_num_threads(args.threads)
-    torch.manual_seed(0)
-    device = resolve_device(args.device)
+    device = torch_setup(args)
     env_cfg = env_config(args)
     cfg = AgentConfig(update_epochs=args.epochs, num_minibatches=args.minibatches)
     batch = args.num_envs * args.num_steps
@@ -254,7 +264,7 @@ def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--feats", default="rf,idf,vae,pixels")
     parser.add_argument("--precision", default="fp32,bf16", help="fp32, bf16 or both (comma-separated)")
-    parser.add_argument("--env", default="atari", help="atari, mario or pong2p")
+    parser.add_argument("--env", default="atari", help="atari, mario, pong2p or maze")
     parser.add_argument("--game", default="Breakout", help="the ALE game (--env atari)")
     parser.add_argument("--level", default="1-1", help="the Mario level (--env mario)")
     parser.add_argument("--num-envs", type=int, default=128)
@@ -266,6 +276,7 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--workers", type=int, default=len(os.sched_getaffinity(0)), help="env worker processes")
     parser.add_argument("--lumps", type=int, default=1, help="env lumps stepped in turn (env_lumps)")
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--tf32", action="store_true", help="allow TF32 on GPUs (tf32=true; off as in training)")
     parser.add_argument("--storage", action="store_true", help="also allocate one rollout at 2048 envs x 128 steps")
     parser.add_argument("--numerics", action="store_true", help="also compare bf16 with fp32 on one batch")
     parser.add_argument("--quick", action="store_true", help="tiny settings, seconds: checks the harness")
@@ -290,7 +301,8 @@ def main() -> None:
     info = machine(args.device)
     settings = (f"{env_label(args)}, {args.num_envs} envs x {args.num_steps} steps, {args.epochs} epochs x "
                 f"{args.minibatches} minibatches, {args.threads} torch threads, {args.workers} env workers"
-                f"{f' x {args.lumps} lumps' if args.lumps > 1 else ''}, device {args.device}")  # fmt: skip
+                f"{f' x {args.lumps} lumps' if args.lumps > 1 else ''}, device {args.device}"
+                f"{', TF32 allowed' if args.tf32 else ''}")  # fmt: skip
     text = [table(rows)]
     if args.storage:
         s = storage()

@@ -80,6 +80,31 @@ class Pong2PConfig(EnvConfig):
 
 
 @dataclass
+class MazeConfig(EnvConfig):
+    """The paper's 9-room 3-D maze with a terminal reward, on MiniWorld (curiosity/envs/maze.py)."""
+
+    kind: str = "maze"
+    tv: bool = False  # the noisy TV: a fifth action shows a random picture on a wall of the start room
+    room_size: float = 6.0  # metres per side of each of the 3x3 rooms (a forward step is 0.15 m)
+    doorway: float = 1.5  # metres: the width of the openings between neighbouring rooms
+    max_episode_steps: int = 3000  # the "big" Unity maze's limit in the nearest public glue code
+    frame_skip: int = 1  # no action repeat, as that glue code
+
+
+@dataclass
+class GymConfig(EnvConfig):
+    """Any registered Gymnasium env with image observations (or rgb_array rendering), through the same
+    preprocessing as the paper's families: 84x84 grayscale, stack of 4 (curiosity/envs/gym_env.py)."""
+
+    kind: str = "gym"
+    id: str = ""  # e.g. MiniWorld-FourRooms-v0, ALE/Pong-v5, curiosity/Maze-v0; module:id imports module first
+    frame_skip: int = 1  # repeat each action this many env steps, keep the last frame
+    max_episode_steps: int = 0  # 0: the env's own time limit
+    action_bins: int = 0  # continuous (Box) actions: this many values per dimension, all combinations; 0: none
+    kwargs: dict[str, Any] = field(default_factory=dict)  # passed to gymnasium.make
+
+
+@dataclass
 class FeatConfig:
     kind: Feat = MISSING
     dim: int = 512
@@ -148,6 +173,7 @@ class Config:
     seed: int = 0
     device: str = "auto"  # auto | cpu | cuda | cuda:<n>
     precision: Precision = Precision.fp32
+    tf32: bool = False  # TF32 convolutions and matmuls on Ampere+ GPUs; off: true fp32, as the reference ran
     threads: int = 0  # torch threads; 0: every core this process may use
     env_workers: int = -1  # processes stepping the envs; -1: one per core (at most num_envs); 0: in-process
     env_lumps: int = 1  # groups of envs stepped in turn, so inference overlaps emulation (reference nlumps)
@@ -165,6 +191,8 @@ def register_configs() -> None:
     cs.store(group="schema/env", name="atari", node=AtariConfig)
     cs.store(group="schema/env", name="mario", node=MarioConfig)
     cs.store(group="schema/env", name="pong2p", node=Pong2PConfig)
+    cs.store(group="schema/env", name="maze", node=MazeConfig)
+    cs.store(group="schema/env", name="gym", node=GymConfig)
 
 
 register_configs()

@@ -16,6 +16,7 @@ class EpisodeStats:
         self.best_return = float("-inf")
         self.count = 0
         self.visited: dict[str, set] = {}  # list-valued episode extras (e.g. visited_rooms), all-time union
+        self.recent: dict[str, deque[float]] = {}  # numeric episode extras (e.g. the maze's success), recent episodes
 
     def add(self, episodes: list[dict]) -> dict[str, float]:
         """Record this update's finished episodes; returns this update's metrics (see README's schema)."""
@@ -26,6 +27,8 @@ class EpisodeStats:
             for key, value in ep.items():
                 if isinstance(value, (list, tuple, set)):
                     self.visited.setdefault(key, set()).update(value)
+                elif key not in ("return", "length") and isinstance(value, (int, float, np.number)):
+                    self.recent.setdefault(key, deque(maxlen=RECENT)).append(float(value))
         self.count += len(episodes)
         metrics = {"ext/episodes": float(self.count)}
         if self.returns:
@@ -36,6 +39,8 @@ class EpisodeStats:
             metrics["ext/return_recent"] = float(np.mean([ep["return"] for ep in episodes]))
         for key, values in self.visited.items():
             metrics[f"env/{key}"] = float(len(values))
+        for key, recent in self.recent.items():
+            metrics[f"env/{key}"] = float(np.mean(recent))
         return metrics
 
     def state_dict(self) -> dict:
@@ -45,6 +50,7 @@ class EpisodeStats:
             "best_return": self.best_return,
             "count": self.count,
             "visited": {k: sorted(v) for k, v in self.visited.items()},
+            "recent": {k: list(v) for k, v in self.recent.items()},
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -53,3 +59,5 @@ class EpisodeStats:
         self.best_return = state["best_return"]
         self.count = state["count"]
         self.visited = {k: set(v) for k, v in state["visited"].items()}
+        # .get: checkpoints written before numeric extras existed have none
+        self.recent = {k: deque(v, maxlen=RECENT) for k, v in state.get("recent", {}).items()}

@@ -30,6 +30,9 @@ SWEEP_TAG = "sweep"  # the sweep's name, on the parent and on every child
 SWEEP_KEY_TAG = "sweep_key"
 IS_SWEEP_TAG = "is_sweep"
 PARENT_TAG = "mlflow.parentRunId"
+# On a finished run that a later sweep found already done (the maze sweep's cells that the noisy-TV
+# sweep shares): that sweep's parent run id, one tag per sweep; its analysis counts the run as its own.
+ALSO_IN_SWEEP_TAG = "also_in_sweep.{}"
 
 # -- metrics and artifacts -------------------------------------------------------------------------
 ALWAYS_LOGGED = "perf/sps"  # present at every step: the highest step logged is read from it

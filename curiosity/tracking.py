@@ -33,6 +33,7 @@ from mlflow.store.artifact.artifact_repository_registry import get_artifact_repo
 
 from curiosity.config import TrackingConfig
 from curiosity.schema import (
+    ALSO_IN_SWEEP_TAG,
     ALWAYS_LOGGED,
     CHECKPOINT_DIR,
     CHECKPOINT_NAME,
@@ -198,6 +199,17 @@ def find_run(client: MlflowClient, experiment_id: str, run_key: str):
     if finished:
         return "finished", finished[0]
     return ("resumable", runs[0]) if runs else ("new", None)
+
+
+def share_with_sweep(uri: str, experiment: str, run_key: str, parent_run_id: str | None) -> None:
+    """A sweep that finds a cell already finished (by another sweep) counts that run as its own: tag it."""
+    if not parent_run_id:
+        return
+    client = MlflowClient(uri)
+    exp = client.get_experiment_by_name(experiment)
+    state, run = find_run(client, exp.experiment_id, run_key) if exp else ("new", None)
+    if run is not None and state == "finished" and run.data.tags.get(PARENT_TAG) != parent_run_id:
+        client.set_tag(run.info.run_id, ALSO_IN_SWEEP_TAG.format(parent_run_id), "true")
 
 
 def lookup_state(uri: str, experiment: str, run_key: str) -> str:

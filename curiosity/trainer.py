@@ -29,7 +29,7 @@ from curiosity.rollout import RolloutCollector
 from curiosity.saver import Saver, Spool, newest_checkpoint
 from curiosity.schema import CONFIG_ARTIFACT, MUST_BE_FINITE, VIDEO_ARTIFACT, redact, run_key, tracking_uri
 from curiosity.state import TrainingState, build_state
-from curiosity.tracking import Diverged, Preempted, RunInProgress, Tracker, git_sha, lookup_state
+from curiosity.tracking import Diverged, Preempted, RunInProgress, Tracker, git_sha, lookup_state, share_with_sweep
 from curiosity.video import record_video
 
 log = logging.getLogger(__name__)
@@ -39,6 +39,19 @@ def resolve_device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     return torch.device(name)  # config validation has checked that a cuda device exists
+
+
+def set_tf32(allowed: bool) -> None:
+    """TF32 (10-bit mantissa) inside fp32 convolutions and matmuls on Ampere+ GPUs. PyTorch allows it
+    for cuDNN convolutions by default; the reference ran in true fp32, so we turn it off unless asked."""
+    mode = "tf32" if allowed else "ieee"
+    conv = getattr(torch.backends.cudnn, "conv", None)
+    if conv is not None and hasattr(conv, "fp32_precision"):  # torch >= 2.9
+        conv.fp32_precision = mode
+        torch.backends.cuda.matmul.fp32_precision = mode
+    else:
+        torch.backends.cudnn.allow_tf32 = allowed
+        torch.backends.cuda.matmul.allow_tf32 = allowed
 
 
 def env_seeds(seed: int, start_update: int, num_envs: int) -> list[int]:
@@ -57,9 +70,11 @@ def train(cfg: Config, parent_run_id: str | None = None) -> str:
     found = lookup_state(uri, cfg.tracking.experiment, key)
     if found == "finished":
         log.info("run_key %s already finished; nothing to do", key)
+        share_with_sweep(uri, cfg.tracking.experiment, key, parent_run_id)
         return "already finished"
     torch.set_num_threads(cfg.threads or available_cores())
     device = resolve_device(cfg.device)
+    set_tf32(cfg.tf32)
     probe = env_fn(cfg.env)()
     obs_shape, num_actions = probe.observation_space.shape, int(probe.action_space.n)
     probe.close()
@@ -76,6 +91,7 @@ def train(cfg: Config, parent_run_id: str | None = None) -> str:
         log.info("MLflow store %s (run %s, run_key %s)", tracker.uri, tracker.run_id, key)
         log.info("dashboard: mlflow ui --backend-store-uri %s", tracker.uri)
         if tracker.state == "finished":
+            share_with_sweep(uri, cfg.tracking.experiment, key, parent_run_id)
             return "already finished"
         ckpt = newest_checkpoint(tracker, Spool(cfg.tracking.spool_dir, tracker.run_id))
         if ckpt is not None:

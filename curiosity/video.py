@@ -14,6 +14,7 @@ from curiosity.envs import env_fn
 from curiosity.networks import sample_actions
 
 ATARI_HZ = 60
+EMULATED = ("atari", "mario", "pong2p")  # consoles at 60 Hz; other families play at their env's render_fps
 
 
 @torch.no_grad()
@@ -31,8 +32,9 @@ def record_video(agent: Agent, cfg: EnvConfig, path: Path, max_steps: int, seed:
         frames.append(env.render())
         if terminated or truncated:
             break
+    hz = ATARI_HZ if cfg.kind in EMULATED else env.metadata.get("render_fps") or 30
     env.close()
-    fps = ATARI_HZ / getattr(cfg, "frame_skip", 4)
+    fps = hz / getattr(cfg, "frame_skip", 4)
     # Double the size (nearest) so the small Atari screen is watchable; dims stay even for H.264.
     frames = [np.repeat(np.repeat(f, 2, axis=0), 2, axis=1) for f in frames]
     imageio.mimwrite(path, frames, fps=fps, codec="libx264", macro_block_size=1, quality=7)

@@ -36,9 +36,10 @@ def store(tmp_path, monkeypatch):
     return uri
 
 
-def cli(args, cwd, timeout=300, **popen):
-    """Run `python run.py ARGS` as a user would; returns CompletedProcess (or Popen with wait=False)."""
-    env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true", "HYDRA_FULL_ERROR": "0"}
+def cli(args, cwd, timeout=300, env=None, **popen):
+    """Run `python run.py ARGS` as a user would (in os.environ, or `env`); returns CompletedProcess
+    (or Popen with background=True)."""
+    env = {**(os.environ if env is None else env), "MLFLOW_DISABLE_TELEMETRY": "true", "HYDRA_FULL_ERROR": "0"}
     cmd = [sys.executable, str(ROOT / "run.py"), *args, f"hydra.run.dir={cwd}/outputs/${{now:%H-%M-%S-%f}}"]
     if popen.pop("background", False):
         # Its own process group, so a test can kill it with every worker it started.

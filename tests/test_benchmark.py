@@ -21,12 +21,12 @@ def load_benchmark():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("env", ["atari", "mario"])
+@pytest.mark.parametrize("env", ["atari", "mario", "maze"])
 def test_quick_benchmark_prints_a_table(env):
     out = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--no-append", "--storage", "--env", env],
                          capture_output=True, text=True, timeout=600)  # fmt: skip
     assert out.returncode == 0, out.stderr[-3000:]
-    assert ("Mario-1-1, 8 envs" if env == "mario" else "Breakout, 8 envs") in out.stdout
+    assert {"atari": "Breakout", "mario": "Mario-1-1", "maze": "Maze"}[env] + ", 8 envs" in out.stdout
     row = next(line for line in out.stdout.splitlines() if line.startswith("| rf | fp32 |"))
     cells = [c.strip() for c in row.strip("|").split("|")]
     e2e, ceiling, ratio = float(cells[2]), float(cells[3]), float(cells[4])
@@ -47,4 +47,4 @@ def test_bf16_intrinsic_rewards_and_losses_match_fp32(feat):
 def test_unknown_env_is_refused_with_the_choices():
     out = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--no-append", "--env", "doom"],
                          capture_output=True, text=True, timeout=600)  # fmt: skip
-    assert out.returncode != 0 and "--env 'doom': choose one of atari, mario, pong2p" in out.stderr
+    assert out.returncode != 0 and "--env 'doom': choose one of atari, mario, pong2p, maze" in out.stderr

@@ -27,7 +27,8 @@ def test_options_exist():
 
 @pytest.mark.parametrize("env,feat", list(itertools.product(ENVS, FEATS)))
 def test_every_env_and_feat_composes_and_validates(compose_cfg, env, feat):
-    cfg = validate(compose_cfg([f"env={env}", f"feat={feat}"]))
+    needs = {"gym": ["env.id=ALE/Pong-v5"]}.get(env, [])  # env=gym alone is refused (tests/test_maze.py)
+    cfg = validate(compose_cfg([f"env={env}", f"feat={feat}", *needs]))
     assert isinstance(cfg, Config) and cfg.feat.kind == Feat(feat)
 
 

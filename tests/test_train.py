@@ -119,6 +119,20 @@ def test_a_short_run_reproduces_its_pinned_curve(compose_cfg, store, feat):
         assert got == pytest.approx(pinned, rel=1e-5, abs=1e-9), key
 
 
+def test_tf32_is_off_unless_asked(compose_cfg, store):
+    import torch
+
+    # PyTorch's own default lets cuDNN convolutions use TF32; a run must not inherit it.
+    torch.backends.cudnn.conv.fp32_precision = "tf32"
+    assert train(smoke_cfg(compose_cfg, "video.enabled=false")) == "finished"
+    assert (torch.backends.cudnn.conv.fp32_precision, torch.backends.cuda.matmul.fp32_precision) == ("ieee", "ieee")
+    assert train(smoke_cfg(compose_cfg, "video.enabled=false", "tf32=true")) == "finished"
+    assert (torch.backends.cudnn.conv.fp32_precision, torch.backends.cuda.matmul.fp32_precision) == ("tf32", "tf32")
+    client, found = runs(store)
+    assert len({r.data.tags["run_key"] for r in found}) == 2  # a TF32 run is another experiment
+    torch.backends.cudnn.conv.fp32_precision = torch.backends.cuda.matmul.fp32_precision = "ieee"
+
+
 def test_finished_run_is_not_trained_again(compose_cfg, store, caplog):
     cfg = smoke_cfg(compose_cfg)
     assert train(cfg) == "finished"

@@ -3,7 +3,8 @@
 A family is a module with
   make_env(cfg, render_mode=None) -> gymnasium.Env  whose observations are uint8 (4, 84, 84) frame
       stacks and whose actions are Discrete; on an episode's last step its info may carry
-      `episode_extra` (e.g. Montezuma's visited rooms), which the trainer aggregates and logs;
+      `episode_extra`, which the trainer logs as env/<key>: lists pooled over the whole run
+      (Montezuma's visited rooms), numbers averaged over recent episodes (the maze's success);
   validate(cfg)  raising ConfigError with the valid choices;
   label(cfg)     the short name used in MLflow tags (the game, the level).
 Add it to FAMILIES and give it a config dataclass (curiosity/config.py) and a conf/env/ option.
@@ -19,12 +20,15 @@ from types import ModuleType
 import numpy as np
 
 from curiosity.config import ConfigError, EnvConfig
+from curiosity.envs import maze as _maze  # noqa: F401 (registers curiosity/Maze-v0 and curiosity/MazeTV-v0)
 from curiosity.envs.vector import VecEnv
 
 FAMILIES = {
     "atari": "curiosity.envs.atari",
     "mario": "curiosity.envs.mario",
     "pong2p": "curiosity.envs.pong2p",
+    "maze": "curiosity.envs.maze",
+    "gym": "curiosity.envs.gym_env",
 }
 
 

@@ -1,0 +1,107 @@
+"""The paper's 3-D maze (9 rooms, a terminal reward) and its noisy TV, on Farama MiniWorld.
+
+The paper's maze was built in Unity and never released (docs/authors-code.md §5.5); the world
+itself is curiosity/envs/maze_world.py. Wrappers, innermost first: the world renders the agent's
+view at 84x84 RGB -> repeat `frame_skip` steps, keep the last -> grayscale (no resize needed) ->
+stack of 4, as the nearest public glue code for the Unity maze (exploration-by-disagreement
+`wrappers.py`, `make_unity_maze`). The world's own time limit ends episodes.
+
+Registered as Gymnasium ids too: `gymnasium.make("curiosity/Maze-v0")` (or `curiosity/MazeTV-v0`)
+gives the raw world after `import curiosity.envs`.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+from curiosity.config import ConfigError, MazeConfig
+from curiosity.envs.wrappers import FrameSkip, FrameStack, ProcessFrame84
+
+WORLD = "curiosity.envs.maze_world:NineRoomMaze"
+GYM_IDS = {"curiosity/Maze-v0": {}, "curiosity/MazeTV-v0": {"tv": True}}
+for _id, _kwargs in GYM_IDS.items():
+    if _id not in gym.registry:
+        gym.register(_id, entry_point=WORLD, kwargs=_kwargs, disable_env_checker=True)
+
+RENDERER_FIX = (
+    "MiniWorld renders with OpenGL: headless through EGL (Mesa; `bash install.sh` installs libegl1, "
+    "libegl-mesa0, libgl1-mesa-dri and libglu1-mesa where they are missing), or on a display "
+    "(DISPLAY set, e.g. under `xvfb-run -a`)"
+)
+
+
+def validate(cfg: MazeConfig) -> None:
+    if cfg.room_size < 3 or not 0.9 <= cfg.doorway <= cfg.room_size - 1:
+        raise ConfigError(
+            f"env.room_size={cfg.room_size} must be >= 3 and env.doorway={cfg.doorway} within "
+            f"[0.9, room_size - 1] (the agent is 0.8 m wide)"
+        )
+    if cfg.frame_skip < 1 or cfg.max_episode_steps < 1:
+        raise ConfigError(
+            f"env.frame_skip={cfg.frame_skip} and env.max_episode_steps={cfg.max_episode_steps} must be >= 1"
+        )
+    check_renderer()
+
+
+def check_renderer() -> None:
+    """Build one small world now, so that a renderer that cannot start fails before training starts."""
+    try:
+        from curiosity.envs.maze_world import NineRoomMaze  # imports pyglet, which opens a GL context
+    except ImportError as err:
+        raise ConfigError(f"env=maze needs miniworld ({err}); run `bash install.sh`") from None
+    except Exception as err:  # pyglet's own types: NoSuchDisplayException, EGL errors, GLException
+        raise ConfigError(f"the 3-D renderer could not start ({type(err).__name__}: {err}). {RENDERER_FIX}") from None
+    try:
+        NineRoomMaze(room_size=3, doorway=1, max_episode_steps=1).close()
+    except Exception as err:
+        raise ConfigError(f"the 3-D renderer could not start ({type(err).__name__}: {err}). {RENDERER_FIX}") from None
+
+
+def label(cfg: MazeConfig) -> str:
+    return "MazeTV" if cfg.tv else "Maze"
+
+
+class MazeStats(gym.Wrapper):
+    """Per episode: success (the goal reached), the rooms visited and, with the TV, its presses.
+
+    Numeric values are averaged over recent episodes (env/success is the success rate); the
+    visited_rooms list is the union over the whole run, as Montezuma's."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self._rooms: set[int] = set()
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._rooms = {info["room"]}
+        return obs, info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._rooms.add(info["room"])
+        extra = {
+            "success": float(terminated),
+            "rooms_per_episode": len(self._rooms),
+            "visited_rooms": sorted(self._rooms),
+        }
+        if self.env.unwrapped.tv:
+            extra["tv_presses"] = info["tv_presses"]
+        info["episode_extra"] = extra
+        return obs, reward, terminated, truncated, info
+
+
+def make_env(cfg: MazeConfig, render_mode: str | None = None) -> gym.Env:
+    from curiosity.envs.maze_world import NineRoomMaze
+
+    env: gym.Env = NineRoomMaze(
+        room_size=cfg.room_size,
+        doorway=cfg.doorway,
+        tv=cfg.tv,
+        max_episode_steps=cfg.max_episode_steps,
+        render_mode=render_mode,
+    )
+    env = MazeStats(env)
+    if cfg.frame_skip > 1:
+        env = FrameSkip(env, cfg.frame_skip)
+    env = ProcessFrame84(env, crop=False)
+    return FrameStack(env)
