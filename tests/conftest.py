@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -47,3 +48,10 @@ def cli(args, cwd, timeout=300, env=None, **popen):
             cmd, cwd=cwd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
         )
     return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def run_sweep(name, *overrides, cwd):
+    """Run the sweep file sweeps/<name>.yaml with these overrides; returns the sweep's name in MLflow."""
+    out = cli(["-cd", str(ROOT / "sweeps"), "-cn", name, *overrides], cwd=cwd, timeout=900)
+    assert out.returncode == 0, out.stderr[-3000:]
+    return re.search(r"sweep (\S+): MLflow parent run", out.stderr + out.stdout).group(1)

@@ -1,7 +1,5 @@
 """Super Mario Bros and two-player Pong: env semantics, transfer initialisation, end-to-end sweeps."""
 
-import re
-
 import numpy as np
 import pytest
 import torch
@@ -16,7 +14,7 @@ from curiosity.envs.pong2p import JointPong, joint_to_players
 from curiosity.envs.wrappers import FrameSkip
 from curiosity.trainer import train
 from curiosity.validation import validate
-from tests.conftest import ROOT, cli
+from tests.conftest import cli, run_sweep
 
 
 def wrappers(env):
@@ -237,9 +235,7 @@ SMOKE = ["scale=smoke", "seed=0", "env.max_episode_steps=20", "progress=false", 
 
 
 def sweep(name, *extra, cwd):
-    out = cli(["-cd", str(ROOT / "sweeps"), "-cn", name, *SMOKE, *extra], cwd=cwd, timeout=900)
-    assert out.returncode == 0, out.stderr[-3000:]
-    return re.search(r"sweep (\S+): MLflow parent run", out.stderr + out.stdout).group(1)
+    return run_sweep(name, *SMOKE, *extra, cwd=cwd)
 
 
 @pytest.mark.slow

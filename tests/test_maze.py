@@ -2,7 +2,6 @@
 
 import math
 import os
-import re
 import subprocess
 import sys
 
@@ -18,7 +17,7 @@ from curiosity.envs import env_fn, validate_env
 from curiosity.envs.maze_world import CHANNELS, FORWARD, LEFT, NOOP, RIGHT, TV, NineRoomMaze
 from curiosity.episodes import EpisodeStats
 from curiosity.validation import validate
-from tests.conftest import ROOT, cli
+from tests.conftest import ROOT, cli, run_sweep
 
 
 @pytest.fixture(scope="module")
@@ -306,9 +305,7 @@ SMOKE = ["scale=smoke", "seed=0", "env.max_episode_steps=40", "progress=false", 
 
 
 def sweep(name, *extra, cwd):
-    out = cli(["-cd", str(ROOT / "sweeps"), "-cn", name, *SMOKE, *extra], cwd=cwd, timeout=900)
-    assert out.returncode == 0, out.stderr[-3000:]
-    return re.search(r"sweep (\S+): MLflow parent run", out.stderr + out.stdout).group(1)
+    return run_sweep(name, *SMOKE, *extra, cwd=cwd)
 
 
 @pytest.mark.slow

@@ -47,13 +47,11 @@ def check_renderer() -> None:
     """Build one small world now, so that a renderer that cannot start fails before training starts."""
     try:
         from curiosity.envs.maze_world import NineRoomMaze  # imports pyglet, which opens a GL context
+
+        NineRoomMaze(room_size=3, doorway=1, max_episode_steps=1).close()
     except ImportError as err:
         raise ConfigError(f"env=maze needs miniworld ({err}); run `bash install.sh`") from None
     except Exception as err:  # pyglet's own types: NoSuchDisplayException, EGL errors, GLException
-        raise ConfigError(f"the 3-D renderer could not start ({type(err).__name__}: {err}). {RENDERER_FIX}") from None
-    try:
-        NineRoomMaze(room_size=3, doorway=1, max_episode_steps=1).close()
-    except Exception as err:
         raise ConfigError(f"the 3-D renderer could not start ({type(err).__name__}: {err}). {RENDERER_FIX}") from None
 
 
