@@ -31,11 +31,11 @@ EXIT_SIGINT = 128 + signal.SIGINT
 @hydra.main(version_base="1.3", config_path="conf", config_name="config")
 def main(cfg: DictConfig) -> str:
     scrub_hydra_files()
-    typed = None
+    typed, cost = None, None
     try:
         typed = share_machine(validate(cfg), available_cores())
         if typed.dry_run:
-            status = dry_run(typed)
+            status, cost = dry_run(typed)
         else:
             from curiosity.trainer import train  # torch loads only once the config is known to be good
 
@@ -43,7 +43,7 @@ def main(cfg: DictConfig) -> str:
     except BaseException as err:
         return stopped(err, typed)
     if is_multirun():
-        record_outcome(status, typed)
+        record_outcome(status, typed, cost=cost)
     return status
 
 

@@ -84,7 +84,7 @@ def measure(args) -> dict:
     from curiosity.agent import Agent
     from curiosity.config import AgentConfig, Feat, FeatConfig
     from curiosity.envs import env_fn, make_vec_env, random_agent_obs_stats
-    from curiosity.ppo import learn
+    from curiosity.ppo import learn, make_optimizer
     from curiosity.reward import RewardNormalizer
     from curiosity.rollout import RolloutCollector
 
@@ -99,7 +99,7 @@ def measure(args) -> dict:
         mean, std = random_agent_obs_stats(env_fn(env_cfg), 500, 0)
         agent = Agent(venv.observation_shape, venv.num_actions, FeatConfig(kind=Feat(args.feat)), mean, std,
                       bf16=args.precision == "bf16").to(device)  # fmt: skip
-        optimizer = torch.optim.Adam([p for p in agent.parameters() if p.requires_grad], lr=cfg.lr)
+        optimizer = make_optimizer(agent, cfg.lr)
         norm = RewardNormalizer(cfg.gamma)
         rng = np.random.default_rng(0)
         collector = RolloutCollector(lumps, args.num_steps, device)
@@ -131,7 +131,7 @@ def measure(args) -> dict:
     return {
         "feat": args.feat, "precision": args.precision, "e2e_sps": e2e, "ceiling_sps": ceiling,
         "ratio": e2e / ceiling, "parts_s": parts, "peak_rss_mb": memory, "peak_gpu_mb": gpu_mb,
-        "env_only_sps": batch / parts["env"],
+        "env_only_sps": batch / parts["env"], "lumps": args.lumps,
     }  # fmt: skip
 
 
@@ -159,7 +159,7 @@ def time_parts(args, lumps, agent, sync) -> dict[str, float]:
         start = time.perf_counter()
         for _ in range(args.num_steps):
             with agent.autocast():
-                logits, _ = agent.policy(agent.obs_norm(obs))
+                logits, _ = agent.policy(agent.normalise(obs))
             sample_actions(logits.float()).cpu()
         sync()
     parts["policy"] = time.perf_counter() - start
@@ -209,7 +209,7 @@ def numerics(args) -> dict:
             with torch.no_grad():
                 reward = intrinsic_reward(agent, rollout).rewards
                 batch = next(rollout.minibatches(2))
-                x = agent.obs_norm(batch.stacks)
+                x = agent.normalise(batch.stacks)
                 n = 2 * rollout.num_steps
                 actions = batch.actions
                 with agent.autocast():
@@ -244,18 +244,20 @@ def machine(device: str) -> dict:
             "torch": torch.__version__, "python": platform.python_version()}  # fmt: skip
 
 
-def table(rows: list[dict]) -> str:
+def table(rows: list[dict], lumps: bool = False) -> str:
+    """The benchmark's table; `lumps` adds a first column with each row's env_lumps."""
     head = (
         "| feat | precision | end-to-end SPS | ceiling SPS | ratio | env | policy | reward | optimisation "
-        "| env-only SPS | peak RSS MB |"
+        "| env-only SPS | of env-only | peak RSS MB |"
     )
-    lines = [head, "|" + "---|" * 11]
+    lines = [("| lumps " if lumps else "") + head, "|" + "---|" * (12 + lumps)]
     for r in rows:
         p = r["parts_s"]
         lines.append(
-            f"| {r['feat']} | {r['precision']} | {r['e2e_sps']:.0f} | {r['ceiling_sps']:.0f} | {r['ratio']:.2f} | "
+            (f"| {r['lumps']} " if lumps else "")
+            + f"| {r['feat']} | {r['precision']} | {r['e2e_sps']:.0f} | {r['ceiling_sps']:.0f} | {r['ratio']:.2f} | "
             f"{p['env']:.2f} s | {p['policy']:.2f} s | {p['reward']:.2f} s | {p['optimisation']:.2f} s | "
-            f"{r['env_only_sps']:.0f} | {r['peak_rss_mb']:.0f} |"
+            f"{r['env_only_sps']:.0f} | {r['e2e_sps'] / r['env_only_sps']:.2f} | {r['peak_rss_mb']:.0f} |"
         )
     return "\n".join(lines)
 
@@ -325,29 +327,33 @@ def main() -> None:
         print(f"\nappended to {RESULTS}")
 
 
-def measure_each(args) -> list[dict]:
+def measure_each(args, lumps: bool = False) -> list[dict]:
     """One child process per (feat, precision), so each row's peak memory is its own."""
     rows = []
+    settings = ["--env", args.env, "--game", args.game, "--level", args.level, "--device", args.device]
+    for name in ("num_envs", "num_steps", "epochs", "minibatches", "updates", "threads", "workers", "lumps"):
+        settings += [f"--{name.replace('_', '-')}", str(getattr(args, name))]
     for feat in args.feats.split(","):
         for precision in args.precision.split(","):
-            argv = [a for a in sys.argv[1:] if a not in ("--storage", "--numerics")]
-            cmd = [sys.executable, __file__, *argv, "--one", f"{feat},{precision}"]
+            tf32 = ["--tf32"] if args.tf32 else []
+            cmd = [sys.executable, __file__, *settings, *tf32, "--one", f"{feat},{precision}"]
             out = subprocess.run(cmd, capture_output=True, text=True)
             line = next((ln for ln in out.stdout.splitlines() if ln.startswith("RESULT ")), None)
             if line is None:
                 raise SystemExit(f"{feat}/{precision} failed:\n{out.stderr[-3000:]}")
             rows.append(json.loads(line[len("RESULT ") :]))
-            print(table(rows[-1:]).splitlines()[-1], flush=True)  # each row as it comes: hours at paper settings
+            print(table(rows[-1:], lumps).splitlines()[-1], flush=True)  # each row as it comes: hours at paper settings
     return rows
 
 
-def append_results(settings: str, info: dict, report: str, note: str) -> None:
+def append_results(settings: str, info: dict, report: str, note: str, command: str = "") -> None:
     stamp = datetime.datetime.now().strftime("%Y-%m-%d %H:%M")
     with open(RESULTS, "a") as handle:
         handle.write(f"\n## {stamp}: {settings}\n\n")
         handle.write(f"Machine: {info['cpu']}, {info['cores']} cores (AMX-BF16: {info['amx']}), "
                      f"GPU: {info['gpu']}, torch {info['torch']}, Python {info['python']}.  \n")  # fmt: skip
-        handle.write(f"Command: `python benchmarks/{Path(__file__).name} {shlex.join(sys.argv[1:])}`  \n")
+        command = command or f"python benchmarks/{Path(__file__).name} {shlex.join(sys.argv[1:])}"
+        handle.write(f"Command: `{command}`  \n")
         if note:
             handle.write(f"Note: {note}\n")
         handle.write(f"\n{report}\n")

@@ -36,6 +36,7 @@ class Agent(nn.Module):
     def __init__(self, obs_shape, num_actions: int, feat: FeatConfig, ob_mean, ob_std: float, bf16: bool = False):
         super().__init__()
         self.bf16 = bf16
+        self.feat_kind = feat.kind
         self.obs_norm = ObsNormalizer(obs_shape)
         self.obs_norm.set_stats(ob_mean, ob_std)
         self.policy = Policy(obs_shape, num_actions)
@@ -49,6 +50,17 @@ class Agent(nn.Module):
         # layout reorders: optimisation epochs 1.4x (fp32) and 1.5x (bf16) faster on CPU
         # (benchmarks/RESULTS.md); same math.
         self.to(memory_format=torch.channels_last)  # type: ignore[call-overload]  # Module.to takes it; stubs lag
+
+    def normalise(self, obs: torch.Tensor) -> torch.Tensor:
+        """Normalised observations, in bf16 under precision=bf16 where only convolutions read them.
+
+        With rf and idf features, the policy's and the features' first convolutions are their only
+        consumers, and autocast would round them to bf16 there anyway (once per network: twice for
+        idf). The VAE's reconstruction target and the pixel space's features are the observations
+        themselves, so those stay float32.
+        """
+        conv_only = self.feat_kind in (Feat.rf, Feat.idf)
+        return self.obs_norm(obs, torch.bfloat16 if self.bf16 and conv_only else torch.float32)
 
     def autocast(self):
         """bfloat16 autocast for the network passes when precision=bf16 (callers cast outputs to float)."""
@@ -82,6 +94,9 @@ class RandomAgent(nn.Module):
         super().__init__()
         self.num_actions = num_actions
         self.obs_norm = nn.Identity()
+
+    def normalise(self, obs: torch.Tensor) -> torch.Tensor:
+        return obs
 
     def autocast(self):
         return contextlib.nullcontext()

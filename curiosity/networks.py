@@ -88,6 +88,7 @@ class ObsNormalizer(nn.Module):
 
     mean: torch.Tensor
     std: torch.Tensor
+    SLICE = 128  # observations normalised at a time into a bf16 batch: 14 MB of float32, cache-sized
 
     def __init__(self, obs_shape: tuple[int, ...]):
         super().__init__()
@@ -98,13 +99,21 @@ class ObsNormalizer(nn.Module):
         self.mean.copy_(torch.as_tensor(mean))
         self.std.fill_(std)
 
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+    def forward(self, obs: torch.Tensor, dtype: torch.dtype = torch.float32) -> torch.Tensor:
         if obs.dim() != 4:
-            return (obs.float() - self.mean) / self.std
+            return ((obs.float() - self.mean) / self.std).to(dtype)
         # One copy to float in channels-last layout (the one the convs run fastest in), normalised in place
         # against a mean in the same layout, so every pass streams through memory.
-        x = obs.to(torch.float32, memory_format=torch.channels_last)
-        return x.sub_(self.mean[None].contiguous(memory_format=torch.channels_last)).div_(self.std)
+        mean = self.mean[None].contiguous(memory_format=torch.channels_last)
+        if dtype == torch.float32:
+            return obs.to(torch.float32, memory_format=torch.channels_last).sub_(mean).div_(self.std)
+        # Computed in float32 a slice at a time and rounded once, exactly as autocast rounds a float32
+        # batch at the first convolution: the same numbers, without the float32 batch in memory.
+        out = torch.empty_like(obs, dtype=dtype, memory_format=torch.channels_last)
+        for i in range(0, len(obs), self.SLICE):
+            part = obs[i : i + self.SLICE].to(torch.float32, memory_format=torch.channels_last)
+            out[i : i + self.SLICE] = part.sub_(mean).div_(self.std)
+        return out
 
 
 class Policy(nn.Module):

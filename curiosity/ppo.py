@@ -58,6 +58,18 @@ def learn(
     }
 
 
+def make_optimizer(agent: Agent, lr: float) -> torch.optim.Adam:
+    """One Adam over every trainable parameter, TF's defaults (betas (0.9, 0.999), eps 1e-8).
+
+    Fused: one kernel updates every parameter, where the default runs a dozen elementwise passes
+    per tensor (rf's fp32 update 1.10x faster on CPU, benchmarks/RESULTS.md). Same math to float
+    rounding, given that each gradient has its parameter's memory layout: the fused kernel relies
+    on it, and autograd guarantees it.
+    """
+    trainable = [p for p in agent.parameters() if p.requires_grad]
+    return torch.optim.Adam(trainable, lr=lr, fused=True)
+
+
 def gae(
     rewards: torch.Tensor,
     values: torch.Tensor,
@@ -154,7 +166,7 @@ def minibatch_losses(agent: Agent, batch: Segments, cfg: AgentConfig) -> dict[st
     """
     assert batch.advantages is not None and batch.returns is not None
     n = batch.num_envs * batch.num_steps
-    x = agent.obs_norm(batch.stacks)
+    x = agent.normalise(batch.stacks)
     with agent.autocast():
         logits, values = agent.policy(x[:n])
         if batch.features is not None:

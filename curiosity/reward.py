@@ -35,7 +35,7 @@ def intrinsic_reward(agent: Agent, rollout: Rollout) -> IntrinsicReward:
     for seg in rollout.minibatches(chunk):
         m = seg.num_envs
         with agent.autocast():
-            enc, enc_next = agent.encode(agent.obs_norm(seg.stacks), m, t)
+            enc, enc_next = agent.encode(agent.normalise(seg.stacks), m, t)
             rewards.append(agent.dynamics_error(enc.features, enc_next.features, seg.actions).view(m, t))
         phi = enc.features.flatten(1).double()
         total = phi.sum(0) if total is None else total + phi.sum(0)

@@ -156,7 +156,7 @@ class RolloutCollector:
         def act(i: int, t: int) -> None:
             envs = self.slices[i]
             with agent.autocast():
-                logits, value = agent.policy(agent.obs_norm(self.next_obs[envs]))
+                logits, value = agent.policy(agent.normalise(self.next_obs[envs]))
             logits = logits.float()
             action = sample_actions(logits)
             self.lumps[i].step_async(action.cpu().numpy())
@@ -187,6 +187,6 @@ class RolloutCollector:
         for i in range(len(self.lumps)):
             receive(i, t_max - 1)
         with agent.autocast():
-            _, last_values = agent.policy(agent.obs_norm(self.next_obs))
+            _, last_values = agent.policy(agent.normalise(self.next_obs))
         last_values = last_values.float()
         return Rollout(frames, starts, actions, logp, values, last_values, rewards, dones, episodes, env_seconds)

@@ -33,6 +33,8 @@ PARENT_TAG = "mlflow.parentRunId"
 # On a finished run that a later sweep found already done (the maze sweep's cells that the noisy-TV
 # sweep shares): that sweep's parent run id, one tag per sweep; its analysis counts the run as its own.
 ALSO_IN_SWEEP_TAG = "also_in_sweep.{}"
+HARDWARE_TAG = "hardware"  # where a run trained: "cpu", or the GPU's name; dry runs price grids by it
+CORES_TAG = "cores"  # the CPU cores it was given (its torch threads)
 
 # -- metrics and artifacts -------------------------------------------------------------------------
 ALWAYS_LOGGED = "perf/sps"  # present at every step: the highest step logged is read from it

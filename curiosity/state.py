@@ -17,6 +17,7 @@ from curiosity.agent import Agent, RandomAgent
 from curiosity.config import Config, ConfigError, PolicyKind, Precision
 from curiosity.envs import env_fn, random_agent_obs_stats
 from curiosity.episodes import EpisodeStats
+from curiosity.ppo import make_optimizer
 from curiosity.reward import RewardNormalizer
 
 CHECKPOINT_VERSION = 1
@@ -125,6 +126,4 @@ def build_state(
             agent.load_state_dict(init[0])
         except RuntimeError as err:
             raise ConfigError(f"init_from={cfg.init_from!r}: its networks do not fit this run's ({err})") from None
-    trainable = [p for p in agent.parameters() if p.requires_grad]
-    optimizer = torch.optim.Adam(trainable, lr=cfg.agent.lr)  # TF defaults: betas (0.9, 0.999), eps 1e-8
-    return TrainingState(agent, optimizer, RewardNormalizer(cfg.agent.gamma), rng)
+    return TrainingState(agent, make_optimizer(agent, cfg.agent.lr), RewardNormalizer(cfg.agent.gamma), rng)

@@ -26,6 +26,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from curiosity.config import Config, ConfigError, PolicyKind, TrackingConfig
 from curiosity.cores import available_cores, cpu_share, is_multirun
+from curiosity.estimate import JobCost, grid_cost, job_cost
 from curiosity.schema import IS_SWEEP_TAG, SWEEP_KEY_TAG, SWEEP_TAG, VOLATILE_KEYS, redact, run_key, tracking_uri
 from curiosity.tracking import PARENT_RUN_ENV, git_sha, lookup_state, prepare_experiment
 
@@ -47,14 +48,22 @@ def describe(cfg: Config) -> str:
     return text + (f" init_from={cfg.init_from}" if cfg.init_from else "")
 
 
-def dry_run(cfg: Config) -> str:
-    """One line: what this job is and what a real launch would do with it. Creates nothing."""
+def dry_run(cfg: Config) -> tuple[str, JobCost]:
+    """One line: what this job is and what a real launch would do with it, and what it would cost.
+
+    Creates nothing. A single run prints its estimate here; a sweep's is summed at its end.
+    """
     key = run_key(cfg)
-    state = lookup_state(tracking_uri(cfg.tracking), cfg.tracking.experiment, key)
-    # One write per line: parallel jobs share stdout, and print() writes the text and its newline apart.
-    sys.stdout.write(f"dry-run {describe(cfg)} scale={cfg.scale.name} run_key={key} state={state}\n")
+    uri = tracking_uri(cfg.tracking)
+    state = lookup_state(uri, cfg.tracking.experiment, key)
+    cost = job_cost(cfg, uri, key, state)
+    lines = [f"dry-run {describe(cfg)} scale={cfg.scale.name} run_key={key} state={state}"]
+    if not is_multirun():
+        lines += grid_cost([cost], available_cores())
+    # One write: parallel jobs share stdout, and print() writes the text and its newline apart.
+    sys.stdout.write("".join(line + "\n" for line in lines))
     sys.stdout.flush()
-    return state
+    return state, cost
 
 
 def parent_run_id() -> str | None:
@@ -70,12 +79,16 @@ def parent_run_id() -> str | None:
     return path.read_text().strip() if path.exists() else None
 
 
-def record_outcome(status: str, cfg: Config | None = None, error: BaseException | None = None) -> None:
+def record_outcome(
+    status: str, cfg: Config | None = None, error: BaseException | None = None, cost: JobCost | None = None
+) -> None:
     """Leave this job's outcome in its output dir, where the sweep summary looks for it."""
     hc = HydraConfig.get()
     outcome: dict[str, Any] = {"job": hc.job.num, "overrides": [redact(o) for o in hc.overrides.task], "status": status}
     if cfg is not None:
         outcome |= {"cell": describe(cfg), "run_key": run_key(cfg)}
+    if cost is not None:
+        outcome["cost"] = cost.to_dict()
     if error is not None:
         outcome["error"] = redact(f"{type(error).__name__}: {error}")
         outcome["traceback"] = redact("".join(traceback.format_exception(error)))
@@ -191,6 +204,10 @@ class SweepCallback(Callback):
             counts[outcome["status"]] = counts.get(outcome["status"], 0) + 1
         summary = ", ".join(f"{n} {status}" for status, n in sorted(counts.items()))
         print(f"sweep: {len(outcomes)} jobs: {summary}", flush=True)
+        # A dry run: what the grid would cost, each run once (a random baseline crossed with feats is one run).
+        costs = {o["run_key"]: JobCost.from_dict(o["cost"]) for o in outcomes if "cost" in o}
+        if costs:
+            print("\n".join(grid_cost(list(costs.values()), available_cores(), len(outcomes))), flush=True)
         # An outage cell is not lost (its state is on local disk) but the sweep is not done either.
         failed = sorted((o for o in outcomes if o["status"] in ("failed", "outage")), key=lambda o: o["job"])
         for outcome in failed:

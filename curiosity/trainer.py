@@ -27,7 +27,16 @@ from curiosity.finetune import initial_weights
 from curiosity.ppo import learn
 from curiosity.rollout import RolloutCollector
 from curiosity.saver import Saver, Spool, newest_checkpoint
-from curiosity.schema import CONFIG_ARTIFACT, MUST_BE_FINITE, VIDEO_ARTIFACT, redact, run_key, tracking_uri
+from curiosity.schema import (
+    CONFIG_ARTIFACT,
+    CORES_TAG,
+    HARDWARE_TAG,
+    MUST_BE_FINITE,
+    VIDEO_ARTIFACT,
+    redact,
+    run_key,
+    tracking_uri,
+)
 from curiosity.state import TrainingState, build_state
 from curiosity.tracking import Diverged, Preempted, RunInProgress, Tracker, git_sha, lookup_state, share_with_sweep
 from curiosity.video import record_video
@@ -84,8 +93,10 @@ def train(cfg: Config, parent_run_id: str | None = None) -> str:
 
     learning = cfg.agent.policy == PolicyKind.ppo
     label, feat = env_label(cfg.env), cfg.feat.kind.value if learning else "none"
+    hardware = torch.cuda.get_device_name(device) if device.type == "cuda" else device.type
     tags = {"env": label, "env_family": cfg.env.kind, "feat": feat, "agent": cfg.agent.name,
-            "scale": cfg.scale.name, "seed": str(cfg.seed), "git_sha": git_sha()}  # fmt: skip
+            "scale": cfg.scale.name, "seed": str(cfg.seed), "git_sha": git_sha(),
+            HARDWARE_TAG: hardware, CORES_TAG: str(torch.get_num_threads())}  # fmt: skip
     name = f"{label}-{feat if learning else cfg.agent.name}-s{cfg.seed}"
     with Tracker(cfg.tracking, key, name, tags, parent_run_id) as tracker, preemption_signals():
         log.info("MLflow store %s (run %s, run_key %s)", tracker.uri, tracker.run_id, key)

@@ -26,7 +26,7 @@ def record_video(agent: Agent, cfg: EnvConfig, path: Path, max_steps: int, seed:
     total, steps = 0.0, 0
     for steps in range(1, max_steps + 1):  # noqa: B007 (the count is returned)
         with agent.autocast():
-            logits, _ = agent.policy(agent.obs_norm(torch.from_numpy(obs[None]).to(device)))
+            logits, _ = agent.policy(agent.normalise(torch.from_numpy(obs[None]).to(device)))
         obs, reward, terminated, truncated, _ = env.step(int(sample_actions(logits.float())[0]))
         total += float(reward)
         frames.append(env.render())

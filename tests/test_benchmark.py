@@ -1,6 +1,7 @@
 """The throughput harness never rots (--quick), and bf16 stays numerically close to fp32."""
 
 import importlib.util
+import os
 import re
 import subprocess
 import sys
@@ -48,3 +49,57 @@ def test_unknown_env_is_refused_with_the_choices():
     out = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--no-append", "--env", "doom"],
                          capture_output=True, text=True, timeout=600)  # fmt: skip
     assert out.returncode != 0 and "--env 'doom': choose one of atari, mario, pong2p, maze" in out.stderr
+
+
+GPU_CHECK = ROOT / "benchmarks" / "gpu_check.sh"
+
+
+@pytest.mark.slow
+def test_gpu_check_quick_runs_on_cpu_and_writes_one_results_file(tmp_path):
+    out_file = tmp_path / "gpu.md"
+    out = subprocess.run(["bash", str(GPU_CHECK), "--quick"], capture_output=True, text=True, timeout=900,
+                         env={**os.environ, "GPU_CHECK_OUT": str(out_file)})  # fmt: skip
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    text = out_file.read_text()
+    assert "(--quick: CPU, tiny settings)" in text and "**PASS**" in text
+    lockstep = [line for line in text.splitlines() if re.match(r"\| (rf|idf) \| (fp32|bf16) \| \d \|", line)]
+    assert len(lockstep) == 8  # rf, idf x fp32, bf16 x 2 updates
+    rows = [line for line in text.splitlines() if re.match(r"\| [12] \| rf \| fp32 \|", line)]
+    assert [row.split("|")[1].strip() for row in rows] == ["1", "2"]  # env_lumps 1 and 2
+    assert "of env-only" in text
+
+
+def test_gpu_check_lockstep_catches_a_learner_that_differs(monkeypatch):
+    # The comparison can fail: the second learner's weights start 5 % off (as a broken device kernel
+    # would leave them after an update), and the check must see it.
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))  # gpu_check imports throughput from there
+    spec = importlib.util.spec_from_file_location("gpu_check", ROOT / "benchmarks" / "gpu_check.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    import copy
+
+    import torch
+
+    def perturbed(agent):
+        twin = copy.deepcopy(agent)
+        with torch.no_grad():
+            for p in twin.parameters():
+                p.mul_(1.05)
+        return twin
+
+    args = SimpleNamespace(env="atari", game="Breakout", level="1-1", device="cpu", threads=2, workers=0, tf32=False,
+                           num_envs=4, num_steps=16, epochs=1, minibatches=2, updates=1)  # fmt: skip
+    assert module.lockstep(args, "rf", "fp32")["worst"] == 0.0
+    monkeypatch.setattr(module, "deepcopy", perturbed)
+    assert module.lockstep(args, "rf", "fp32")["worst"] > module.TOLERANCE
+
+
+@pytest.mark.slow
+def test_the_interleaved_step_benchmark_prints_every_variant():
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "ab_update.py"), "--feats", "rf", "--precision",
+                          "bf16", "--num-envs", "8", "--num-steps", "16", "--repeats", "1"],
+                         capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert out.returncode == 0, out.stderr[-3000:]
+    rows = [line for line in out.stdout.splitlines() if line.startswith("| rf | bf16 |")]
+    assert [row.split("|")[3].strip() for row in rows] == ["before", "+ fused Adam", "+ bf16 obs"]
+    assert rows[0].endswith("| 1.00x |")

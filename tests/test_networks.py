@@ -121,6 +121,30 @@ def test_channels_last_layout_changes_no_result(kind):
         torch.testing.assert_close(fast, plain, rtol=1e-4, atol=1e-4)
 
 
+@pytest.mark.parametrize("kind", ["rf", "idf", "vae", "pixels"])
+def test_observations_normalised_into_bf16_change_no_result(kind):
+    # precision=bf16 with rf or idf normalises straight into bf16: the very numbers autocast rounds
+    # the float32 batch to at the first convolution, so every output is bit-identical.
+    agent = make_agent(kind)
+    agent.bf16 = True
+    obs = torch.randint(0, 256, (2 * 149 + 2, *OBS), dtype=torch.uint8)  # more than one slice
+    x, plain = agent.normalise(obs), agent.obs_norm(obs)
+    assert x.dtype == (torch.bfloat16 if kind in ("rf", "idf") else torch.float32)
+    assert x.is_contiguous(memory_format=torch.channels_last)
+    assert torch.equal(x, plain.to(x.dtype))
+    actions = torch.arange(2 * 149) % NA
+    outputs = []
+    for inp in (x, plain):
+        with agent.autocast():
+            enc, enc_next = agent.encode(inp, 2, 149)
+            error = agent.dynamics_error(enc.features, enc_next.features, actions)
+            outputs.append((*agent.policy(inp), enc.features, error))
+    for fast, reference in zip(*outputs, strict=True):
+        assert torch.equal(fast, reference)
+    agent.bf16 = False
+    assert agent.normalise(obs).dtype == torch.float32
+
+
 @pytest.mark.parametrize("spherical,channels", [(True, 4), (False, 8)])
 def test_vae_decoder_output(spherical, channels):
     agent = make_agent("vae", spherical=spherical)

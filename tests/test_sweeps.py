@@ -143,6 +143,14 @@ def test_parallel_sweep_then_rerun_creates_nothing(tmp_path, store):
     _, parents, children_after = runs_of(store)
     assert len(parents) == 1 and len(children_after) == 4
 
+    # The grid with a second seed, previewed: each feat's two finished runs (Pong, Breakout) price its new ones.
+    preview = cli([*SWEEP, "seed=0,1", "dry_run=true"], cwd=tmp_path)
+    assert preview.returncode == 0, preview.stderr[-3000:]
+    assert "estimate: 8 jobs, 4 finished, 4 to train: " in preview.stdout
+    cores = children[0].data.tags["cores"]
+    priced = f"from 2 finished runs of these settings in the store (cpu, {cores} core"
+    assert preview.stdout.count("  2 runs at ") == 2 and preview.stdout.count(priced) == 2, preview.stdout
+
 
 def test_single_run_ignores_a_parent_left_over_from_an_earlier_sweep(tmp_path, store, monkeypatch):
     monkeypatch.setenv(PARENT_RUN_ENV, "0123456789abcdef0123456789abcdef")  # e.g. exported by a sweep in this shell

@@ -1,0 +1,241 @@
+"""What a grid costs before it runs: agent steps to train, and hours on this machine and per GPU.
+
+A dry run prices each job from throughput measured here, in this order:
+  1. finished runs of the same settings in the store (same env family, feat, agent, precision, env
+     and step counts, epochs, minibatches), on the same kind of hardware (their `hardware` tag);
+  2. else benchmarks/RESULTS.md: the newest row of the same family, feat and precision, its part
+     timings scaled to the job's epochs (env, policy and reward time per step stay, optimisation time
+     grows with the epochs); the random agent at the row's env-only speed.
+Every estimate says which it used. CPU speeds are turned into core-hours with the cores they were
+measured on, then into hours on this machine's cores (assuming speed grows with cores, which
+parallel jobs sharing the machine make roughly true).
+"""
+
+from __future__ import annotations
+
+import functools
+import re
+import statistics
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from mlflow import MlflowClient
+
+from curiosity.config import Config, PolicyKind
+from curiosity.schema import ALWAYS_LOGGED, CORES_TAG, HARDWARE_TAG, RUN_KEY_TAG
+from curiosity.tracking import sqlite_path
+
+RESULTS = Path(__file__).resolve().parent.parent / "benchmarks" / "RESULTS.md"
+# The params of a run that set its speed (as logged by the trainer: flattened config keys).
+SPEED_PARAMS = ("precision", "scale.num_envs", "scale.num_steps", "agent.update_epochs", "agent.num_minibatches")
+STORE_RUNS = 5  # newest matching runs read per setting: enough for a median, cheap for a 576-job grid
+
+
+@dataclass(frozen=True)
+class Speed:
+    sps: float  # agent steps per second of one job
+    cores: int  # CPU cores it was measured on (0 for a GPU)
+    source: str  # where the figure comes from, for the reader
+
+
+@dataclass
+class JobCost:
+    steps: int  # agent steps still to train (0 when finished)
+    cpu: Speed | None
+    gpu: Speed | None
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> JobCost:
+        speed = lambda d: Speed(**d) if d else None  # noqa: E731
+        return cls(data["steps"], speed(data["cpu"]), speed(data["gpu"]))
+
+
+def settings(cfg: Config) -> tuple:
+    """The settings speed depends on, as strings as MLflow stores params."""
+    learning = cfg.agent.policy == PolicyKind.ppo
+    values = (cfg.precision.value, cfg.scale.num_envs, cfg.scale.num_steps, cfg.agent.update_epochs,
+              cfg.agent.num_minibatches)  # fmt: skip
+    return (cfg.env.kind, cfg.feat.kind.value if learning else "none", cfg.agent.name, *map(str, values))
+
+
+def job_cost(cfg: Config, uri: str, key: str, state: str) -> JobCost:
+    """Steps still to train for a job in `state` (new, resumable or finished), and its speeds."""
+    steps = cfg.scale.total_steps
+    if state == "finished":
+        steps = 0
+    elif state == "resumable":
+        steps = max(0, steps - done_steps(uri, cfg.tracking.experiment, key))
+    speed_key = settings(cfg)
+    cpu = store_speed(uri, cfg.tracking.experiment, speed_key, gpu=False) or table_speed(speed_key, gpu=False)
+    gpu = store_speed(uri, cfg.tracking.experiment, speed_key, gpu=True) or table_speed(speed_key, gpu=True)
+    return JobCost(steps, cpu, gpu)
+
+
+def done_steps(uri: str, experiment: str, key: str) -> int:
+    """Agent steps a resumable run has logged (its checkpoint is at most that far)."""
+    client = MlflowClient(uri)
+    exp = client.get_experiment_by_name(experiment)
+    runs = client.search_runs([exp.experiment_id], f"tags.{RUN_KEY_TAG} = '{key}'") if exp else []
+    return max((m.step for r in runs for m in client.get_metric_history(r.info.run_id, ALWAYS_LOGGED)), default=0)
+
+
+@functools.lru_cache(maxsize=256)
+def store_speed(uri: str, experiment: str, key: tuple, gpu: bool) -> Speed | None:
+    """Median training speed of the newest finished runs of these settings on CPU (or on a GPU)."""
+    db = sqlite_path(uri)
+    if db is not None and not db.exists():
+        return None  # a dry run creates nothing, not even an empty store
+    client = MlflowClient(uri)
+    exp = client.get_experiment_by_name(experiment)
+    if exp is None:
+        return None
+    family, feat, agent, *values = key
+    query = (f"attributes.status = 'FINISHED' and tags.env_family = '{family}' and tags.feat = '{feat}' "
+             f"and tags.agent = '{agent}' and tags.{HARDWARE_TAG} {'!=' if gpu else '='} 'cpu'")  # fmt: skip
+    found = client.search_runs([exp.experiment_id], query, order_by=["attributes.start_time DESC"], max_results=200)
+    same = [r for r in found if tuple(r.data.params.get(p) for p in SPEED_PARAMS) == tuple(values)]
+    same = [r for r in same if r.data.tags.get(CORES_TAG) == same[0].data.tags.get(CORES_TAG)][:STORE_RUNS]
+    speeds = []
+    for run in same:
+        # Every update's speed but the first (it includes one-off set-up: workers, allocator warm-up);
+        # updates are equally long in steps, so the run's speed is their harmonic mean.
+        history = sorted(client.get_metric_history(run.info.run_id, ALWAYS_LOGGED), key=lambda m: m.step)[1:]
+        if history:
+            speeds.append(statistics.harmonic_mean([m.value for m in history]))
+    if not speeds:
+        return None
+    cores = 0 if gpu else int(same[0].data.tags.get(CORES_TAG) or 0)
+    hardware = same[0].data.tags[HARDWARE_TAG]
+    what = f"{_count(len(speeds), 'finished run')} of these settings in the store ({hardware}"
+    return Speed(statistics.median(speeds), cores, what + (f", {_count(cores, 'core')})" if cores else ")"))
+
+
+_SECTION = re.compile(
+    r"^## (?P<when>[\d-]+ [\d:]+): (?P<label>[^,]+), (?P<envs>\d+) envs x (?P<steps>\d+) steps, "
+    r"(?P<epochs>\d+) epochs x (?P<mbs>\d+) minibatches, .*device (?P<device>\w+)"
+)
+_MACHINE = re.compile(r"^Machine: .*, (?P<cores>\d+) cores .*GPU: (?P<gpu>[^,]+),")
+
+
+def benchmark_rows(path: Path = RESULTS) -> list[dict]:
+    """Every row of the benchmark's appended tables, with its section's settings and machine."""
+    if not path.exists():
+        return []
+    rows, section, header = [], None, None
+    for line in path.read_text().splitlines():
+        if match := _SECTION.match(line):
+            section, header = dict(match.groupdict()), None
+        elif section and (match := _MACHINE.match(line)):
+            section |= match.groupdict()
+        elif section and line.startswith("|") and not line.startswith("|---"):
+            cells = [c.strip() for c in line.strip().strip("|").split("|")]
+            if header is None:
+                header = cells
+            elif len(cells) == len(header):
+                rows.append(section | dict(zip(header, cells, strict=True)))
+        elif not line.strip() and header:
+            header = None  # a table ended
+    return rows
+
+
+def family_of(label: str) -> str:
+    """The env family of a benchmark row's env label (Breakout, Mario-1-1, Maze, Pong2P)."""
+    return {"Maze": "maze", "Pong2P": "pong2p"}.get(label, "mario" if label.startswith("Mario-") else "atari")
+
+
+def _seconds(cell: str) -> float:
+    return float(cell.removesuffix(" s"))
+
+
+@functools.lru_cache(maxsize=256)
+def table_speed(key: tuple, gpu: bool, path: Path = RESULTS) -> Speed | None:
+    family, feat, agent, precision, envs, steps, epochs, _ = key
+    rows = [r for r in benchmark_rows(path) if (r["device"] != "cpu") == gpu and "gpu" in r]
+    if feat == "none":  # the random agent steps its envs and nothing else
+        candidates = [r for r in rows if family_of(r["label"]) == family and "env-only SPS" in r]
+        if not candidates:
+            return None
+        candidates = [r for r in candidates if r["envs"] == envs] or candidates
+        row = candidates[-1]
+        section = [float(r["env-only SPS"]) for r in candidates if r["when"] == row["when"]]
+        note = "the median env-only speed of its rows"
+        return Speed(statistics.median(section), 0 if gpu else int(row["cores"]), _describe(row, note))
+    same_feat = [r for r in rows if r.get("feat") == feat and r.get("precision") == precision]
+    candidates = [r for r in same_feat if family_of(r["label"]) == family] or same_feat
+    if not candidates:
+        return None
+    exact = [r for r in candidates if (r["envs"], r["steps"], r["epochs"]) == (envs, steps, epochs)]
+    row = (exact or candidates)[-1]
+    batch = int(row["envs"]) * int(row["steps"])
+    fixed = sum(_seconds(row[k]) for k in ("env", "policy", "reward")) / batch
+    optimisation = _seconds(row["optimisation"]) / batch
+    scale = int(epochs) / int(row["epochs"])
+    ceiling = 1 / (fixed + optimisation)
+    sps = float(row["end-to-end SPS"]) / ceiling / (fixed + optimisation * scale)
+    notes = []
+    if family_of(row["label"]) != family:
+        notes.append(f"no {family} row: a {row['label']} one")
+    if scale != 1:
+        notes.append(f"scaled from {row['epochs']} to {epochs} epochs")
+    return Speed(sps, 0 if gpu else int(row["cores"]), _describe(row, "; ".join(notes)))
+
+
+def _describe(row: dict, note: str) -> str:
+    where = row["gpu"] if row["device"] != "cpu" else f"{row['cores']} cores"
+    text = (f"benchmarks/RESULTS.md, {row['when']}: {row['label']}, {row['envs']} envs x {row['steps']} steps, "
+            f"{row['epochs']} epochs, {where}")  # fmt: skip
+    return text + (f"; {note}" if note else "")
+
+
+NO_CPU_SPEED = "estimate: this machine: no throughput measured for these settings (benchmarks/throughput.py)"
+NO_GPU_SPEED = "estimate: per GPU: no GPU throughput measured here yet (benchmarks/gpu_check.sh records one)"
+
+
+def _count(n: int, word: str) -> str:
+    return f"{n} {word}" + "s" * (n != 1)
+
+
+def _hours(value: float) -> str:
+    return f"{value:,.1f}" if value < 100 else f"{value:,.0f}"
+
+
+def grid_cost(costs: list[JobCost], cores: int, jobs: int | None = None) -> list[str]:
+    """What these distinct runs cost (`jobs` cells of a grid may share a run), a line each: agent steps,
+    hours on `cores` CPU cores, GPU-hours, each followed by where its speeds come from."""
+    todo = [c for c in costs if c.steps]
+    shared = f" ({len(costs)} distinct runs)" if jobs not in (None, len(costs)) else ""
+    total = sum(c.steps for c in todo)
+    count = _count(len(costs) if jobs is None else jobs, "job")
+    lines = [
+        f"estimate: {count}{shared}, {len(costs) - len(todo)} finished, {len(todo)} to train: {total:,} agent steps"
+    ]
+    if not todo:
+        return lines
+    for kind in ("cpu", "gpu"):
+        groups: dict[Speed, list[int]] = {}
+        unpriced = 0
+        for cost in todo:
+            speed = cost.cpu if kind == "cpu" else cost.gpu
+            if speed is None:
+                unpriced += 1
+            else:
+                groups.setdefault(speed, []).append(cost.steps)
+        # CPU speeds count the cores they were measured on; GPU speeds are per GPU.
+        hours = sum(sum(steps) / s.sps / 3600 * (s.cores if kind == "cpu" else 1) for s, steps in groups.items())
+        if not groups:
+            lines.append(NO_CPU_SPEED if kind == "cpu" else NO_GPU_SPEED)
+            continue
+        if kind == "cpu":
+            lines.append(
+                f"estimate: this machine: {_hours(hours / cores)} h on its {cores} cores ({_hours(hours)} core-hours)"
+            )
+        else:
+            lines.append(f"estimate: per GPU: {_hours(hours)} GPU-hours")
+        for speed, steps in groups.items():
+            lines.append(f"  {_count(len(steps), 'run')} at {speed.sps:,.0f} steps/s a job, from {speed.source}")
+        if unpriced:
+            lines.append(f"  {_count(unpriced, 'run')} not counted: no throughput measured for their settings")
+    return lines

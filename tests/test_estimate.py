@@ -1,0 +1,129 @@
+"""A dry run prices its grid: from finished runs of the same settings in the store, else the benchmark's table."""
+
+from __future__ import annotations
+
+import pytest
+from mlflow import MlflowClient
+
+from curiosity.estimate import JobCost, Speed, benchmark_rows, grid_cost, job_cost, settings, table_speed
+from curiosity.validation import validate
+from tests.conftest import cli
+
+RESULTS = """# Benchmark results
+
+## The measured tables, oldest first
+
+## 2026-01-01 10:00: Breakout, 128 envs x 128 steps, 3 epochs x 8 minibatches, 2 threads, device cpu
+
+Machine: Some CPU, 2 cores (AMX-BF16: True), GPU: none, torch 2.13.0+cpu, Python 3.11.7.
+Command: `python benchmarks/throughput.py`
+
+| feat | precision | end-to-end SPS | env | policy | reward | optimisation | env-only SPS |
+|---|---|---|---|---|---|---|---|
+| rf | fp32 | 400 | 10.00 s | 2.00 s | 4.00 s | 24.00 s | 1600 |
+| idf | fp32 | 200 | 10.00 s | 2.00 s | 4.00 s | 64.00 s | 2000 |
+
+## 2026-01-02 10:00: Breakout, 128 envs x 128 steps, 3 epochs x 8 minibatches, 16 threads, device cuda
+
+Machine: Some CPU, 16 cores (AMX-BF16: False), GPU: NVIDIA H100 80GB HBM3, torch 2.13.0, Python 3.11.7.
+
+| feat | precision | end-to-end SPS | env | policy | reward | optimisation | env-only SPS |
+|---|---|---|---|---|---|---|---|
+| rf | fp32 | 5000 | 2.00 s | 0.50 s | 0.20 s | 0.50 s | 8000 |
+"""
+
+
+@pytest.fixture
+def results(tmp_path):
+    path = tmp_path / "RESULTS.md"
+    path.write_text(RESULTS)
+    return path
+
+
+def test_the_benchmark_tables_are_read_with_their_settings(results):
+    rows = benchmark_rows(results)
+    assert [(r["feat"], r["device"], r["envs"], r["cores"], r["gpu"]) for r in rows] == [
+        ("rf", "cpu", "128", "2", "none"), ("idf", "cpu", "128", "2", "none"),
+        ("rf", "cuda", "128", "16", "NVIDIA H100 80GB HBM3"),
+    ]  # fmt: skip
+    assert rows[0]["env"] == "10.00 s" and rows[0]["label"] == "Breakout" and rows[0]["end-to-end SPS"] == "400"
+
+
+def test_a_table_row_is_scaled_to_the_jobs_epochs(results):
+    key = ("atari", "rf", "curiosity", "fp32", "128", "128", "3", "8")
+    same = table_speed(key, gpu=False, path=results)
+    assert same.sps == pytest.approx(400) and same.cores == 2 and "2026-01-01 10:00: Breakout" in same.source
+    # 6 epochs: optimisation 24 s -> 48 s a rollout, the other parts stay (16 s): 16384 / 64 s = 256 steps/s
+    # at the ceiling, times the row's measured 400 / 409.6 end to end.
+    doubled = table_speed(key[:6] + ("6", "8"), gpu=False, path=results)
+    assert doubled.sps == pytest.approx(256 * 400 / 409.6) and "scaled from 3 to 6 epochs" in doubled.source
+    gpu = table_speed(key, gpu=True, path=results)
+    assert gpu.sps == pytest.approx(5000) and "NVIDIA H100" in gpu.source
+    assert table_speed(("atari", "idf", "curiosity", "fp32", "128", "128", "3", "8"), gpu=True, path=results) is None
+    assert table_speed(("atari", "vae", "curiosity", "fp32", "128", "128", "3", "8"), gpu=False, path=results) is None
+    random = table_speed(("atari", "none", "random", "fp32", "128", "128", "3", "8"), gpu=False, path=results)
+    assert random.sps == pytest.approx(1800)  # the median of its section's env-only speeds (1600, 2000)
+    other = table_speed(("maze", "rf", "curiosity", "fp32", "128", "128", "3", "8"), gpu=False, path=results)
+    assert "no maze row: a Breakout one" in other.source
+
+
+def test_grid_cost_counts_core_hours_and_gpu_hours():
+    cpu, gpu = Speed(250.0, 2, "here"), Speed(5000.0, 0, "there")
+    costs = [JobCost(9_000_000, cpu, gpu), JobCost(9_000_000, cpu, None), JobCost(0, cpu, gpu)]
+    lines = grid_cost(costs, cores=4, jobs=5)
+    assert lines[0] == "estimate: 5 jobs (3 distinct runs), 1 finished, 2 to train: 18,000,000 agent steps"
+    # 18e6 steps / 250 steps/s on 2 cores = 40 core-hours: 10 h on 4 cores.
+    assert lines[1] == "estimate: this machine: 10.0 h on its 4 cores (40.0 core-hours)"
+    assert lines[2] == "  2 runs at 250 steps/s a job, from here"
+    assert lines[3] == "estimate: per GPU: 0.5 GPU-hours"  # 9e6 / 5000 / 3600
+    assert lines[4:] == ["  1 run at 5,000 steps/s a job, from there",
+                         "  1 run not counted: no throughput measured for their settings"]  # fmt: skip
+    assert grid_cost([JobCost(0, None, None)], cores=2) == ["estimate: 1 job, 1 finished, 0 to train: 0 agent steps"]
+
+
+def _run(client, experiment_id, cfg, sps, status="FINISHED", hardware="cpu", key=None, cores="2", **params):
+    """A run as the trainer records one, written through MLflow's public client."""
+    family, feat, agent, *values = settings(cfg)
+    tags = {"env_family": family, "feat": feat, "agent": agent, "cores": cores}
+    tags |= {"hardware": hardware} if hardware else {}
+    run = client.create_run(experiment_id, tags=tags | ({"run_key": key} if key else {}))
+    logged = dict(zip(("precision", "scale.num_envs", "scale.num_steps", "agent.update_epochs",
+                       "agent.num_minibatches"), values, strict=True)) | params  # fmt: skip
+    for name, value in logged.items():
+        client.log_param(run.info.run_id, name, value)
+    for i, value in enumerate(sps):
+        client.log_metric(run.info.run_id, "perf/sps", value, step=(i + 1) * 4096)
+    client.set_terminated(run.info.run_id, status)
+
+
+def test_finished_runs_of_the_same_settings_price_a_job(tmp_path, compose_cfg):
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    cfg = validate(compose_cfg(["scale=laptop", "feat=rf", f"tracking.uri={uri}"]))
+    client = MlflowClient(uri)
+    exp = client.create_experiment("curiosity")
+    _run(client, exp, cfg, [9999, 10], cores="1")  # an older run on another core count: the newest's count wins
+    _run(client, exp, cfg, [9999, 100, 300])  # 150 (harmonic mean): the first update (set-up) is left out
+    _run(client, exp, cfg, [9999, 300])
+    _run(client, exp, cfg, [9999, 1], **{"scale.num_envs": "999"})  # other settings
+    _run(client, exp, cfg, [9999, 1], status="FAILED")
+    _run(client, exp, cfg, [9999, 5000], hardware="NVIDIA H100 80GB HBM3")
+    _run(client, exp, cfg, [9999, 7], hardware=None)  # from before the tag: where it trained is unknown
+    _run(client, exp, cfg, [9999, 100, 100], status="KILLED", key="abc")  # resumable, 3 x 4096 steps logged
+    cost = job_cost(cfg, uri, "abc", "resumable")
+    assert cost.steps == cfg.scale.total_steps - 3 * 4096
+    assert cost.cpu.sps == pytest.approx(225) and cost.cpu.cores == 2  # the median of 150 and 300
+    assert cost.cpu.source == "2 finished runs of these settings in the store (cpu, 2 cores)"
+    assert cost.gpu.sps == pytest.approx(5000) and "NVIDIA H100" in cost.gpu.source
+    assert job_cost(cfg, uri, "abc", "finished").steps == 0
+    # Another feat has no finished runs here: the benchmark's table prices it.
+    idf = validate(compose_cfg(["scale=laptop", "feat=idf", f"tracking.uri={uri}"]))
+    assert job_cost(idf, uri, "x", "new").cpu.source.startswith("benchmarks/RESULTS.md")
+
+
+def test_a_single_dry_run_prints_its_cost_and_creates_nothing(tmp_path, store):
+    out = cli(["dry_run=true", "scale=smoke"], cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-3000:]
+    lines = out.stdout.splitlines()
+    assert lines[1].startswith("estimate: 1 job, 0 finished, 1 to train: ")
+    assert lines[2].startswith("estimate: this machine: ") and "from benchmarks/RESULTS.md" in lines[3]
+    assert not (tmp_path / "mlflow.db").exists()
