@@ -13,7 +13,8 @@ For each feat (each in a fresh process, so peak memory is its own), after one wa
                count, policy inference at the rollout batch size, the intrinsic reward (with
                normalisation and GAE), the optimisation epochs -- as agent steps per update divided
                by the sum of the parts' times;
-  ratio        end-to-end / ceiling; and peak memory (resident set of the trainer and its env workers).
+  ratio        end-to-end / ceiling; and peak memory (resident set of the trainer and its env workers);
+  of env-only  end-to-end / env-only stepping: the share of the emulator's own speed training keeps.
 The table is printed and appended to benchmarks/RESULTS.md with the machine it ran on.
 """
 

@@ -117,6 +117,7 @@ _SECTION = re.compile(
     r"^## (?P<when>[\d-]+ [\d:]+): (?P<label>[^,]+), (?P<envs>\d+) envs x (?P<steps>\d+) steps, "
     r"(?P<epochs>\d+) epochs x (?P<mbs>\d+) minibatches, .*device (?P<device>\w+)"
 )
+BENCHMARK_COLUMNS = ("feat", "precision", "end-to-end SPS", "env", "policy", "reward", "optimisation", "env-only SPS")
 _MACHINE = re.compile(r"^Machine: .*, (?P<cores>\d+) cores .*GPU: (?P<gpu>[^,]+),")
 
 
@@ -126,15 +127,16 @@ def benchmark_rows(path: Path = RESULTS) -> list[dict]:
         return []
     rows, section, header = [], None, None
     for line in path.read_text().splitlines():
-        if match := _SECTION.match(line):
-            section, header = dict(match.groupdict()), None
+        if line.startswith("## "):  # a section of the benchmark's own, or prose (its tables are not rows)
+            match = _SECTION.match(line)
+            section, header = (dict(match.groupdict()) if match else None), None
         elif section and (match := _MACHINE.match(line)):
             section |= match.groupdict()
         elif section and line.startswith("|") and not line.startswith("|---"):
             cells = [c.strip() for c in line.strip().strip("|").split("|")]
             if header is None:
                 header = cells
-            elif len(cells) == len(header):
+            elif len(cells) == len(header) and set(BENCHMARK_COLUMNS) <= set(header):
                 rows.append(section | dict(zip(header, cells, strict=True)))
         elif not line.strip() and header:
             header = None  # a table ended

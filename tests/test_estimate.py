@@ -23,6 +23,12 @@ Command: `python benchmarks/throughput.py`
 | rf | fp32 | 400 | 10.00 s | 2.00 s | 4.00 s | 24.00 s | 1600 |
 | idf | fp32 | 200 | 10.00 s | 2.00 s | 4.00 s | 64.00 s | 2000 |
 
+## 2026-01-01 12:00: each step off and on (prose: its table is not the benchmark's)
+
+| feat | precision | variant | learn s |
+|---|---|---|---|
+| rf | fp32 | before | 25.55 |
+
 ## 2026-01-02 10:00: Breakout, 128 envs x 128 steps, 3 epochs x 8 minibatches, 16 threads, device cuda
 
 Machine: Some CPU, 16 cores (AMX-BF16: False), GPU: NVIDIA H100 80GB HBM3, torch 2.13.0, Python 3.11.7.
