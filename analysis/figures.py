@@ -180,6 +180,11 @@ def varies(key: str):
     return check
 
 
+def plays(env: str):
+    """A figure condition: the study has finished runs of this env (its tag, e.g. Juggling)."""
+    return lambda study: bool((study.finished().env == env).any())
+
+
 @dataclass
 class FigureSpec:
     name: str
@@ -203,6 +208,14 @@ FIGURES = [
     FigureSpec("maze_rooms", "3-D maze: rooms entered per episode (of 9)", panels, {"metric": "env/rooms_per_episode"}),
     FigureSpec("tv_presses", "3-D maze with the noisy TV: channel changes per episode", panels,
                {"metric": "env/tv_presses"}),
+    FigureSpec("bounces", "Juggling: bounces on the paddle per episode, last 100 episodes (the paper's Juggling "
+               "figure)", panels, {"metric": "env/bounces"}),
+    FigureSpec("rollout_bounces", "Juggling: bounces on the paddle per env in each rollout", panels,
+               {"metric": "ext/rollout_reward"}, plays("Juggling")),
+    FigureSpec("distance", "Ant: distance travelled along the track per episode (metres, last 100 episodes)", panels,
+               {"metric": "env/distance"}),
+    FigureSpec("displacement", "Ant: distance from the start in any direction per episode (metres, last 100 "
+               "episodes)", panels, {"metric": "env/displacement"}),
     FigureSpec("iqm", "IQM of random-normalised returns across games, 95% stratified-bootstrap bands",
                iqm_curves, {"metric": "ext/return_mean"}),
     FigureSpec("returns_by_updates", "Extrinsic return vs gradient updates, one line per env count (Mario with "

@@ -44,7 +44,7 @@ def parse_args() -> argparse.Namespace:
     return parser.parse_args()
 
 
-def learners(feat: str, precision: str, obs_shape, num_actions: int, mean, std, cfg) -> list[tuple]:
+def learners(feat: str, precision: str, obs_shape, heads: tuple[int, ...], mean, std, cfg) -> list[tuple]:
     """One (name, agent, optimizer, reward normaliser, rng) per variant, all from the same seed."""
     import numpy as np
     import torch
@@ -56,7 +56,7 @@ def learners(feat: str, precision: str, obs_shape, num_actions: int, mean, std, 
     out = []
     for name, fused, bf16_obs in variants(precision):
         torch.manual_seed(0)
-        agent = Agent(obs_shape, num_actions, FeatConfig(kind=Feat(feat)), mean, std, bf16=precision == "bf16")
+        agent = Agent(obs_shape, heads, FeatConfig(kind=Feat(feat)), mean, std, bf16=precision == "bf16")
         if not bf16_obs:  # the float32 path: autocast rounds the batch at each network's first conv
             agent.normalise = lambda obs, norm=agent.obs_norm: norm(obs)  # type: ignore[method-assign]
         optimizer = torch.optim.Adam([p for p in agent.parameters() if p.requires_grad], lr=cfg.lr, fused=fused)
@@ -79,7 +79,7 @@ def main() -> None:
     with make_vec_env(env_cfg, list(range(args.num_envs)), args.threads) as venv:
         mean, std = random_agent_obs_stats(env_fn(env_cfg), 500, 0)
         torch.manual_seed(0)
-        collector_agent = Agent(venv.observation_shape, venv.num_actions, FeatConfig(), mean, std)
+        collector_agent = Agent(venv.observation_shape, venv.action_heads, FeatConfig(), mean, std)
         rollout = RolloutCollector(venv, args.num_steps, torch.device("cpu")).collect(collector_agent)
 
     print(
@@ -90,7 +90,7 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|")
     for feat in args.feats.split(","):
         for precision in args.precision.split(","):
-            variants_ = learners(feat, precision, venv.observation_shape, venv.num_actions, mean, std, cfg)
+            variants_ = learners(feat, precision, venv.observation_shape, venv.action_heads, mean, std, cfg)
             for _, agent, optimizer, norm, rng in variants_:  # warm-up: allocator, oneDNN primitives
                 learn(agent, optimizer, norm, rollout, cfg, rng)
             times: dict[str, list[tuple[float, float, float]]] = {name: [] for name, *_ in variants_}

@@ -64,7 +64,7 @@ def lockstep(args, feat: str, precision: str) -> dict:
     with make_vec_env(env_cfg, list(range(args.num_envs)), args.workers) as venv:
         mean, std = random_agent_obs_stats(env_fn(env_cfg), 500, 0)
         torch.manual_seed(0)
-        reference = Agent(venv.observation_shape, venv.num_actions, FeatConfig(kind=Feat(feat)), mean, std)
+        reference = Agent(venv.observation_shape, venv.action_heads, FeatConfig(kind=Feat(feat)), mean, std)
         candidate = deepcopy(reference).to(device)
         candidate.bf16 = precision == "bf16"
         learners = [

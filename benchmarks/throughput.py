@@ -5,6 +5,7 @@
     python benchmarks/throughput.py --storage --numerics   # also the 2048-env storage figure and the bf16 check
     python benchmarks/throughput.py --env mario --feats rf --num-envs 64   # Super Mario Bros 1-1 (or pong2p)
     python benchmarks/throughput.py --env maze --feats rf --num-envs 32 --num-steps 512 --epochs 8   # the 3-D maze
+    python benchmarks/throughput.py --env juggling --feats rf,idf --num-envs 32 --epochs 6   # Juggling (or ant)
     python benchmarks/throughput.py --quick                # seconds; what the test runs
 
 For each feat (each in a fresh process, so peak memory is its own), after one warm-up update:
@@ -52,17 +53,18 @@ def peak_rss_mb(pids: list[int]) -> float:
 
 
 def env_config(args):
-    from curiosity.config import AtariConfig, MarioConfig, MazeConfig, Pong2PConfig
+    from curiosity.config import AntConfig, AtariConfig, JugglingConfig, MarioConfig, MazeConfig, Pong2PConfig
 
     configs = {"atari": lambda: AtariConfig(game=args.game), "mario": lambda: MarioConfig(level=args.level),
-               "pong2p": Pong2PConfig, "maze": MazeConfig}  # fmt: skip
+               "pong2p": Pong2PConfig, "maze": MazeConfig, "juggling": JugglingConfig, "ant": AntConfig}  # fmt: skip
     if args.env not in configs:
         raise SystemExit(f"--env {args.env!r}: choose one of {', '.join(configs)}")
     return configs[args.env]()
 
 
 def env_label(args) -> str:
-    return {"atari": args.game, "mario": f"Mario-{args.level}", "pong2p": "Pong2P", "maze": "Maze"}[args.env]
+    labels = {"atari": args.game, "mario": f"Mario-{args.level}", "pong2p": "Pong2P", "maze": "Maze"}
+    return labels.get(args.env, args.env.capitalize())
 
 
 def torch_setup(args):
@@ -98,7 +100,7 @@ def measure(args) -> dict:
     venv = lumps[0]
     try:
         mean, std = random_agent_obs_stats(env_fn(env_cfg), 500, 0)
-        agent = Agent(venv.observation_shape, venv.num_actions, FeatConfig(kind=Feat(args.feat)), mean, std,
+        agent = Agent(venv.observation_shape, venv.action_heads, FeatConfig(kind=Feat(args.feat)), mean, std,
                       bf16=args.precision == "bf16").to(device)  # fmt: skip
         optimizer = make_optimizer(agent, cfg.lr)
         norm = RewardNormalizer(cfg.gamma)
@@ -141,8 +143,6 @@ def time_parts(args, lumps, agent, sync) -> dict[str, float]:
     import numpy as np
     import torch
 
-    from curiosity.networks import sample_actions
-
     parts = {}
     actions = np.random.default_rng(1)
     start = time.perf_counter()
@@ -161,7 +161,7 @@ def time_parts(args, lumps, agent, sync) -> dict[str, float]:
         for _ in range(args.num_steps):
             with agent.autocast():
                 logits, _ = agent.policy(agent.normalise(obs))
-            sample_actions(logits.float()).cpu()
+            agent.heads.sample(logits.float()).cpu()
         sync()
     parts["policy"] = time.perf_counter() - start
     return parts
@@ -198,11 +198,11 @@ def numerics(args) -> dict:
     env_cfg = env_config(args)
     out = {}
     with make_vec_env(env_cfg, list(range(16)), 0) as venv:
-        rollout = RolloutCollector(venv, 64, torch.device("cpu")).collect(RandomAgent(venv.num_actions))
+        rollout = RolloutCollector(venv, 64, torch.device("cpu")).collect(RandomAgent(venv.action_heads))
         mean, std = random_agent_obs_stats(env_fn(env_cfg), 500, 0)
     for feat in args.feats:
         torch.manual_seed(0)
-        agent = Agent(venv.observation_shape, venv.num_actions, FeatConfig(kind=Feat(feat)), mean, std)
+        agent = Agent(venv.observation_shape, venv.action_heads, FeatConfig(kind=Feat(feat)), mean, std)
         results = {}
         for bf16 in (False, True):
             agent.bf16 = bf16
@@ -220,7 +220,7 @@ def numerics(args) -> dict:
                     aux = agent.features.aux_loss(enc, enc_next, actions, x[:n]).mean().float()
                     dyn = agent.dynamics_error(enc.features, enc_next.features, actions).mean()
                 adv = torch.linspace(-1, 1, n)
-                losses = ppo_losses(logits.float(), values.float(), actions, batch.logp * 0 - 1.0,
+                losses = ppo_losses(agent.heads, logits.float(), values.float(), actions, batch.logp * 0 - 1.0,
                                     adv, torch.zeros(n), AgentConfig().clip_coef)  # fmt: skip
             results[bf16] = {"reward": reward, "policy": losses["policy"], "value": losses["value"],
                              "entropy": losses["entropy"], "aux": aux, "dynamics": dyn}  # fmt: skip
@@ -267,7 +267,7 @@ def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--feats", default="rf,idf,vae,pixels")
     parser.add_argument("--precision", default="fp32,bf16", help="fp32, bf16 or both (comma-separated)")
-    parser.add_argument("--env", default="atari", help="atari, mario, pong2p or maze")
+    parser.add_argument("--env", default="atari", help="atari, mario, pong2p, maze, juggling or ant")
     parser.add_argument("--game", default="Breakout", help="the ALE game (--env atari)")
     parser.add_argument("--level", default="1-1", help="the Mario level (--env mario)")
     parser.add_argument("--num-envs", type=int, default=128)

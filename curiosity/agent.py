@@ -8,10 +8,12 @@ disjoint parameters, so one Adam over all of them equals three optimisers on the
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Sequence
 
 import torch
 from torch import nn
 
+from curiosity.actions import ActionHeads
 from curiosity.config import Feat, FeatConfig
 from curiosity.dynamics import MLPDynamics, UNetDynamics, prediction_error
 from curiosity.features import Encoding, make_feature_space
@@ -33,19 +35,29 @@ def split_next(h: torch.Tensor, num_envs: int, num_steps: int) -> tuple[torch.Te
 
 
 class Agent(nn.Module):
-    def __init__(self, obs_shape, num_actions: int, feat: FeatConfig, ob_mean, ob_std: float, bf16: bool = False):
+    def __init__(
+        self,
+        obs_shape,
+        actions: ActionHeads | int | Sequence[int],
+        feat: FeatConfig,
+        ob_mean,
+        ob_std: float,
+        bf16: bool = False,
+    ):
+        """`actions`: the env's action heads (curiosity/actions.py): their sizes, or one Discrete space's size."""
         super().__init__()
+        self.heads = actions if isinstance(actions, ActionHeads) else ActionHeads(actions)
         self.bf16 = bf16
         self.feat_kind = feat.kind
         self.obs_norm = ObsNormalizer(obs_shape)
         self.obs_norm.set_stats(ob_mean, ob_std)
-        self.policy = Policy(obs_shape, num_actions)
-        self.features = make_feature_space(feat, obs_shape, num_actions, ob_std)
+        self.policy = Policy(obs_shape, self.heads.width)
+        self.features = make_feature_space(feat, obs_shape, self.heads, ob_std)
         self.dynamics: UNetDynamics | MLPDynamics
         if feat.kind == Feat.pixels:
-            self.dynamics = UNetDynamics(obs_shape, num_actions)
+            self.dynamics = UNetDynamics(obs_shape, self.heads)
         else:
-            self.dynamics = MLPDynamics(feat.dim, num_actions)
+            self.dynamics = MLPDynamics(feat.dim, self.heads)
         # Channels-last conv weights (with channels-last inputs, see ObsNormalizer) let oneDNN skip its
         # layout reorders: optimisation epochs 1.4x (fp32) and 1.5x (bf16) faster on CPU
         # (benchmarks/RESULTS.md); same math.
@@ -90,9 +102,9 @@ class Agent(nn.Module):
 class RandomAgent(nn.Module):
     """Uniform random actions through the same rollout path as PPO (zero logits, zero values)."""
 
-    def __init__(self, num_actions: int):
+    def __init__(self, actions: ActionHeads | int | Sequence[int]):
         super().__init__()
-        self.num_actions = num_actions
+        self.heads = actions if isinstance(actions, ActionHeads) else ActionHeads(actions)
         self.obs_norm = nn.Identity()
 
     def normalise(self, obs: torch.Tensor) -> torch.Tensor:
@@ -102,4 +114,4 @@ class RandomAgent(nn.Module):
         return contextlib.nullcontext()
 
     def policy(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        return torch.zeros(x.shape[0], self.num_actions, device=x.device), torch.zeros(x.shape[0], device=x.device)
+        return torch.zeros(x.shape[0], self.heads.width, device=x.device), torch.zeros(x.shape[0], device=x.device)

@@ -11,6 +11,7 @@ import dataclasses
 import re
 from dataclasses import dataclass, field
 from enum import Enum
+from pathlib import Path
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
@@ -89,6 +90,30 @@ class MazeConfig(EnvConfig):
     doorway: float = 1.5  # metres: the width of the openings between neighbouring rooms
     max_episode_steps: int = 3000  # the "big" Unity maze's limit in the nearest public glue code
     frame_skip: int = 1  # no action repeat, as that glue code
+
+
+@dataclass
+class JugglingConfig(EnvConfig):
+    """The paper's Roboschool Juggling (one paddle, two balls) on PyBullet (curiosity/envs/juggling_world.py)."""
+
+    kind: str = "juggling"
+    action_bins: int = 5  # values per dimension of the paddle's 2-D velocity command: 5 x 5 = 25 actions (paper)
+    tilt_degrees: float = 3.0  # the table's slope towards the paddle, which brings the balls back
+    substeps: int = 8  # physics steps of 1/240 s per agent step, as Roboschool Pong (30 agent steps/s)
+    max_lost: int = 3  # the episode ends when this many balls have passed the paddle (each is re-served)
+    max_episode_steps: int = 10_000  # Roboschool Pong's time limit
+
+
+@dataclass
+class AntConfig(EnvConfig):
+    """The paper's Roboschool Ant: PyBullet's AntBulletEnv-v0 from pixels (curiosity/envs/ant.py)."""
+
+    kind: str = "ant"
+    action_bins: int = 5  # torque values per joint, one categorical head per joint (8 heads)
+    camera_distance: float = 3.0  # metres from the torso; the camera follows the ant
+    camera_yaw: float = 0.0  # degrees, as pybullet-envs' own follow camera
+    camera_pitch: float = -30.0
+    max_episode_steps: int = 1000  # the env's own limit (it also ends an episode when the ant falls)
 
 
 @dataclass
@@ -192,10 +217,50 @@ def register_configs() -> None:
     cs.store(group="schema/env", name="mario", node=MarioConfig)
     cs.store(group="schema/env", name="pong2p", node=Pong2PConfig)
     cs.store(group="schema/env", name="maze", node=MazeConfig)
+    cs.store(group="schema/env", name="juggling", node=JugglingConfig)
+    cs.store(group="schema/env", name="ant", node=AntConfig)
     cs.store(group="schema/env", name="gym", node=GymConfig)
 
 
+# The paper's 54 environments (its Figure 1), each with the settings its appendix gives its family, as
+# the options of the `paper_env` group: `+paper_env=Juggling` trains one, sweeps/paper54.yaml all 54.
+# The budget stays the scale preset's (the appendix gives none per family). The Atari games are
+# conf/env/atari48.yaml's list, the one place it lives.
+PAPER_FAMILY_SETTINGS: dict[str, dict] = {
+    "atari": {},  # 128 envs, 128-step rollouts, 3 epochs: the defaults
+    "mario": {},
+    "pong2p": {},
+    "juggling": {"scale": {"num_envs": 32}, "agent": {"update_epochs": 6}},
+    "ant": {"scale": {"num_envs": 32}, "agent": {"update_epochs": 6}},
+    "maze": {"scale": {"num_envs": 32, "num_steps": 512}, "agent": {"update_epochs": 8}, "feat": {"batchnorm": True}},
+}
+PAPER_ENVS_BESIDE_ATARI = {"Mario": ("mario", {}), "Pong2P": ("pong2p", {}), "Juggling": ("juggling", {}),
+                           "Ant": ("ant", {}), "Maze": ("maze", {}), "MazeTV": ("maze", {"tv": True})}  # fmt: skip
+
+
+ATARI48 = Path(__file__).resolve().parent.parent / "conf" / "env" / "atari48.yaml"
+
+
+def atari48_games() -> list[str]:
+    from omegaconf import OmegaConf
+
+    return [g.strip() for g in OmegaConf.load(ATARI48).hydra.sweeper.params["env.game"].split(",")]
+
+
+def paper_envs() -> dict[str, tuple[str, dict]]:
+    """Each of the paper's 54 environments: its name -> (env family, env values)."""
+    return {**{game: ("atari", {"game": game}) for game in atari48_games()}, **PAPER_ENVS_BESIDE_ATARI}
+
+
+def register_paper_envs(cs: ConfigStore) -> None:
+    for name, (kind, env) in paper_envs().items():
+        node = {"defaults": [{"override /env": kind}], "env": env, **PAPER_FAMILY_SETTINGS[kind]}
+        cs.store(group="paper_env", name=name, node=node, package="_global_")
+
+
 register_configs()
+if ATARI48.exists():  # beside conf/, as run.py is; a copy of the package without it has no paper_env group
+    register_paper_envs(ConfigStore.instance())
 
 
 def to_plain(cfg: Any) -> dict:

@@ -1,6 +1,7 @@
 """Forward-dynamics models f(phi(x_t), a_t) -> phi(x_{t+1}) (docs/authors-code.md §3.4, §3.5).
 
-The action is one-hot and concatenated to the input of every layer. The prediction error, averaged
+The action is one-hot (one per head, side by side: curiosity/actions.py) and concatenated to the
+input of every layer. The prediction error, averaged
 over feature dims, is both the intrinsic reward and the dynamics loss.
 """
 
@@ -12,6 +13,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from curiosity.actions import ActionHeads
 from curiosity.networks import fc, glorot_, leaky_relu
 
 
@@ -30,20 +32,19 @@ def _cond(x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
 class MLPDynamics(nn.Module):
     """Dense to 512, 4 residual blocks of two dense layers, dense to feat_dim; Glorot init (tf.layers.dense)."""
 
-    def __init__(self, feat_dim: int, num_actions: int, hidsize: int = 512, num_blocks: int = 4):
+    def __init__(self, feat_dim: int, heads: ActionHeads, hidsize: int = 512, num_blocks: int = 4):
         super().__init__()
-        self.num_actions = num_actions
-        self.first = glorot_(nn.Linear(feat_dim + num_actions, hidsize))
+        self.heads = heads
+        na = heads.width
+        self.first = glorot_(nn.Linear(feat_dim + na, hidsize))
         self.blocks = nn.ModuleList(
-            nn.ModuleList(
-                [glorot_(nn.Linear(hidsize + num_actions, hidsize)), glorot_(nn.Linear(hidsize + num_actions, hidsize))]
-            )
+            nn.ModuleList([glorot_(nn.Linear(hidsize + na, hidsize)), glorot_(nn.Linear(hidsize + na, hidsize))])
             for _ in range(num_blocks)
         )
-        self.out = glorot_(nn.Linear(hidsize + num_actions, feat_dim))
+        self.out = glorot_(nn.Linear(hidsize + na, feat_dim))
 
     def forward(self, phi: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        a = F.one_hot(actions, self.num_actions).to(phi.dtype)
+        a = self.heads.one_hot(actions, phi.dtype)
         h = leaky_relu(self.first(_cond(phi, a)))
         for block in self.blocks:
             dense1, dense2 = cast(nn.ModuleList, block)
@@ -59,10 +60,10 @@ class UNetDynamics(nn.Module):
     with additive skips, cropped back to 84x84. Paddings reproduce TF 'same' (docs/authors-code.md §3.7).
     """
 
-    def __init__(self, obs_shape: tuple[int, ...], num_actions: int, hidsize: int = 512, num_blocks: int = 4):
+    def __init__(self, obs_shape: tuple[int, ...], heads: ActionHeads, hidsize: int = 512, num_blocks: int = 4):
         super().__init__()
-        c, na = obs_shape[0], num_actions
-        self.num_actions = na
+        c, na = obs_shape[0], heads.width
+        self.heads = heads
         self.down = nn.ModuleList(
             [
                 glorot_(nn.Conv2d(c + na, 32, 8, stride=3)),  # input padded (2, 3) by hand: TF 'same'
@@ -85,7 +86,7 @@ class UNetDynamics(nn.Module):
         )
 
     def forward(self, x: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        a = F.one_hot(actions, self.num_actions).to(x.dtype)
+        a = self.heads.one_hot(actions, x.dtype)
         h = F.pad(x, (6, 6, 6, 6))
         s1 = leaky_relu(self.down[0](F.pad(_cond(h, a), (2, 3, 2, 3))))
         s2 = leaky_relu(self.down[1](_cond(s1, a)))

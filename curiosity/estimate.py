@@ -144,8 +144,9 @@ def benchmark_rows(path: Path = RESULTS) -> list[dict]:
 
 
 def family_of(label: str) -> str:
-    """The env family of a benchmark row's env label (Breakout, Mario-1-1, Maze, Pong2P)."""
-    return {"Maze": "maze", "Pong2P": "pong2p"}.get(label, "mario" if label.startswith("Mario-") else "atari")
+    """The env family of a benchmark row's env label (Breakout, Mario-1-1, Maze, Pong2P, Juggling, Ant)."""
+    named = {"Maze": "maze", "Pong2P": "pong2p", "Juggling": "juggling", "Ant": "ant"}
+    return named.get(label, "mario" if label.startswith("Mario-") else "atari")
 
 
 def _seconds(cell: str) -> float:

@@ -14,6 +14,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from curiosity.actions import ActionHeads
 from curiosity.config import Feat, FeatConfig
 from curiosity.networks import SmallConvNet, fc, glorot_, leaky_relu
 
@@ -52,7 +53,7 @@ class _Embedding(nn.Module):
 class RandomFeatures(FeatureSpace):
     """RF: a randomly initialised CNN, never trained (reference `feat_learning=none`)."""
 
-    def __init__(self, obs_shape, num_actions, cfg: FeatConfig):
+    def __init__(self, obs_shape, heads: ActionHeads, cfg: FeatConfig):
         super().__init__()
         self.embed = _Embedding(obs_shape, cfg, layernorm=cfg.layernorm)
         self.embed.requires_grad_(False)
@@ -66,17 +67,18 @@ class RandomFeatures(FeatureSpace):
 class InverseDynamicsFeatures(FeatureSpace):
     """IDF: the CNN is trained to predict a_t from (phi(x_t), phi(x_{t+1})), and by nothing else."""
 
-    def __init__(self, obs_shape, num_actions, cfg: FeatConfig):
+    def __init__(self, obs_shape, heads: ActionHeads, cfg: FeatConfig):
         super().__init__()
         self.embed = _Embedding(obs_shape, cfg, layernorm=cfg.layernorm)
-        self.head = nn.Sequential(fc(2 * cfg.dim, 512), nn.ReLU(), fc(512, num_actions))
+        self.heads = heads
+        self.head = nn.Sequential(fc(2 * cfg.dim, 512), nn.ReLU(), fc(512, heads.width))
 
     def forward(self, x):
         return Encoding(self.embed(x))
 
     def aux_loss(self, enc, enc_next, actions, x):
         logits = self.head(torch.cat([enc.features, enc_next.features], dim=-1))
-        return F.cross_entropy(logits.float(), actions, reduction="none")
+        return self.heads.cross_entropy(logits.float(), actions)
 
 
 class VAEFeatures(FeatureSpace):
@@ -86,7 +88,7 @@ class VAEFeatures(FeatureSpace):
     decoder outputs a per-pixel scale too. The target is dequantised: (obs + U[0,1) - mean) / std.
     """
 
-    def __init__(self, obs_shape, num_actions, cfg: FeatConfig, ob_std: float):
+    def __init__(self, obs_shape, heads: ActionHeads, cfg: FeatConfig, ob_std: float):
         super().__init__()
         self.dim = cfg.dim
         self.spherical = cfg.spherical
@@ -147,18 +149,18 @@ class Deconvnet(nn.Module):
 class PixelFeatures(FeatureSpace):
     """Pixels: phi(x) is the normalised observation itself; no parameters (reference `JustPixels`)."""
 
-    def __init__(self, obs_shape, num_actions, cfg: FeatConfig):
+    def __init__(self, obs_shape, heads: ActionHeads, cfg: FeatConfig):
         super().__init__()
 
     def forward(self, x):
         return Encoding(x)
 
 
-def make_feature_space(cfg: FeatConfig, obs_shape, num_actions: int, ob_std: float) -> FeatureSpace:
+def make_feature_space(cfg: FeatConfig, obs_shape, heads: ActionHeads, ob_std: float) -> FeatureSpace:
     if cfg.kind == Feat.rf:
-        return RandomFeatures(obs_shape, num_actions, cfg)
+        return RandomFeatures(obs_shape, heads, cfg)
     if cfg.kind == Feat.idf:
-        return InverseDynamicsFeatures(obs_shape, num_actions, cfg)
+        return InverseDynamicsFeatures(obs_shape, heads, cfg)
     if cfg.kind == Feat.vae:
-        return VAEFeatures(obs_shape, num_actions, cfg, ob_std)
-    return PixelFeatures(obs_shape, num_actions, cfg)
+        return VAEFeatures(obs_shape, heads, cfg, ob_std)
+    return PixelFeatures(obs_shape, heads, cfg)

@@ -123,11 +123,11 @@ class Policy(nn.Module):
     Both heads use normc(1.0), not baselines' 0.01: one value head over the mixed reward.
     """
 
-    def __init__(self, obs_shape: tuple[int, ...], num_actions: int, hidsize: int = 512):
+    def __init__(self, obs_shape: tuple[int, ...], num_logits: int, hidsize: int = 512):
         super().__init__()
         self.trunk = SmallConvNet(obs_shape, hidsize)
         self.hidden = nn.ModuleList([fc(hidsize, hidsize), fc(hidsize, hidsize)])
-        self.logits = fc(hidsize, num_actions)
+        self.logits = fc(hidsize, num_logits)
         self.value = fc(hidsize, 1)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -135,9 +135,3 @@ class Policy(nn.Module):
         for layer in self.hidden:
             h = F.relu(layer(h))
         return self.logits(h), self.value(h).squeeze(-1)
-
-
-def sample_actions(logits: torch.Tensor) -> torch.Tensor:
-    """Gumbel-max sampling, as the reference's CategoricalPd.sample."""
-    u = torch.rand_like(logits)
-    return torch.argmax(logits - torch.log(-torch.log(u)), dim=-1)

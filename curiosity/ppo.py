@@ -10,8 +10,8 @@ from collections import defaultdict
 
 import numpy as np
 import torch
-from torch.nn import functional as F
 
+from curiosity.actions import ActionHeads
 from curiosity.agent import Agent
 from curiosity.config import AgentConfig
 from curiosity.features import Encoding
@@ -106,6 +106,7 @@ def explained_variance(pred: torch.Tensor, target: torch.Tensor) -> float:
 
 
 def ppo_losses(
+    heads: ActionHeads,
     logits: torch.Tensor,
     values: torch.Tensor,
     actions: torch.Tensor,
@@ -115,11 +116,10 @@ def ppo_losses(
     clip_coef: float,
 ) -> dict[str, torch.Tensor]:
     """Clipped policy loss, entropy and 0.5 * MSE value loss (no value clipping), plus diagnostics."""
-    logp_all = F.log_softmax(logits, dim=-1)
-    logp = logp_all.gather(1, actions[:, None]).squeeze(1)
+    logp, entropy_per_sample = heads.log_prob_and_entropy(logits, actions)
     ratio = torch.exp(logp - old_logp)
     pg = torch.max(-advantages * ratio, -advantages * ratio.clamp(1.0 - clip_coef, 1.0 + clip_coef)).mean()
-    entropy = -(logp_all.exp() * logp_all).sum(-1).mean()
+    entropy = entropy_per_sample.mean()
     value = 0.5 * (values - returns).pow(2).mean()
     with torch.no_grad():
         approx_kl = 0.5 * (logp - old_logp).pow(2).mean()
@@ -175,8 +175,8 @@ def minibatch_losses(agent: Agent, batch: Segments, cfg: AgentConfig) -> dict[st
             enc, enc_next = agent.encode(x, batch.num_envs, batch.num_steps)
         aux = agent.features.aux_loss(enc, enc_next, batch.actions, x[:n]).mean()
         dynamics = agent.dynamics_error(enc.features, enc_next.features, batch.actions).mean()
-    losses = ppo_losses(logits.float(), values.float(), batch.actions, batch.logp, batch.advantages, batch.returns,
-                        cfg.clip_coef)  # fmt: skip
+    losses = ppo_losses(agent.heads, logits.float(), values.float(), batch.actions, batch.logp, batch.advantages,
+                        batch.returns, cfg.clip_coef)  # fmt: skip
     losses["aux"], losses["dynamics"] = aux.float(), dynamics
     losses["total"] = (
         losses["policy"] - cfg.ent_coef * losses["entropy"] + cfg.vf_coef * losses["value"]

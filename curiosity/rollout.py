@@ -20,7 +20,6 @@ from dataclasses import dataclass, field
 import torch
 
 from curiosity.envs import VecEnv
-from curiosity.networks import sample_actions
 
 
 @dataclass
@@ -45,7 +44,7 @@ class Segments:
 class Rollout:
     frames: torch.Tensor  # (E, T + K, H, W) uint8: x_0's K frames, then the newest frame of x_1 .. x_T
     starts: torch.Tensor  # (E, T + 1) int64: index in frames of x_t's episode's first frame, -1 if before x_0
-    actions: torch.Tensor  # (E, T) int64: a_t
+    actions: torch.Tensor  # (E, T) int64: a_t (the joint action, whatever the heads: curiosity/actions.py)
     logp: torch.Tensor  # (E, T) log pi(a_t | x_t) at collection time
     values: torch.Tensor  # (E, T) V(x_t)
     last_values: torch.Tensor  # (E,) V(x_T)
@@ -158,10 +157,10 @@ class RolloutCollector:
             with agent.autocast():
                 logits, value = agent.policy(agent.normalise(self.next_obs[envs]))
             logits = logits.float()
-            action = sample_actions(logits)
+            action = agent.heads.sample(logits)
             self.lumps[i].step_async(action.cpu().numpy())
             actions[envs, t] = action
-            logp[envs, t] = torch.log_softmax(logits, dim=-1).gather(1, action[:, None]).squeeze(1)
+            logp[envs, t] = agent.heads.log_prob(logits, action)
             values[envs, t] = value.float()
 
         def receive(i: int, t: int) -> None:

@@ -101,7 +101,7 @@ class TrainingState:
 
 
 def build_state(
-    cfg: Config, obs_shape: tuple, num_actions: int, device: torch.device, obs_stats: bool,
+    cfg: Config, obs_shape: tuple, heads: tuple[int, ...], device: torch.device, obs_stats: bool,
     init: tuple[dict, str] | None = None,
 ) -> TrainingState:  # fmt: skip
     """A fresh state for `cfg`: seeded RNGs, networks (from `init`'s weights, if given), optimiser, normalisers.
@@ -111,7 +111,7 @@ def build_state(
     """
     rng = seed_everything(cfg.seed)
     if cfg.agent.policy != PolicyKind.ppo:
-        return TrainingState(RandomAgent(num_actions), None, None, rng)
+        return TrainingState(RandomAgent(heads), None, None, rng)
     ob_mean, ob_std = np.zeros(obs_shape, np.float32), 1.0
     if obs_stats and init is None:
         ob_mean, ob_std = random_agent_obs_stats(env_fn(cfg.env), cfg.scale.obs_norm_steps, cfg.seed)
@@ -120,7 +120,7 @@ def build_state(
                 f"the random agent's observations over scale.obs_norm_steps={cfg.scale.obs_norm_steps} steps have "
                 f"std {ob_std}: normalised observations would be infinite; raise scale.obs_norm_steps"
             )
-    agent = Agent(obs_shape, num_actions, cfg.feat, ob_mean, ob_std, cfg.precision == Precision.bf16).to(device)
+    agent = Agent(obs_shape, heads, cfg.feat, ob_mean, ob_std, cfg.precision == Precision.bf16).to(device)
     if init is not None:
         try:
             agent.load_state_dict(init[0])

@@ -22,7 +22,7 @@ from tqdm import tqdm
 
 from curiosity.config import Config, PolicyKind, flatten, to_plain
 from curiosity.cores import available_cores
-from curiosity.envs import env_fn, env_label, make_vec_env
+from curiosity.envs import action_heads, env_fn, env_label, make_vec_env
 from curiosity.finetune import initial_weights
 from curiosity.ppo import learn
 from curiosity.rollout import RolloutCollector
@@ -85,11 +85,11 @@ def train(cfg: Config, parent_run_id: str | None = None) -> str:
     device = resolve_device(cfg.device)
     set_tf32(cfg.tf32)
     probe = env_fn(cfg.env)()
-    obs_shape, num_actions = probe.observation_space.shape, int(probe.action_space.n)
+    obs_shape, heads = probe.observation_space.shape, action_heads(probe)
     probe.close()
     fresh = found == "new"
     init = initial_weights(cfg, uri) if cfg.init_from else None
-    state = build_state(cfg, obs_shape, num_actions, device, obs_stats=fresh, init=init)
+    state = build_state(cfg, obs_shape, heads, device, obs_stats=fresh, init=init)
 
     learning = cfg.agent.policy == PolicyKind.ppo
     label, feat = env_label(cfg.env), cfg.feat.kind.value if learning else "none"
@@ -114,7 +114,7 @@ def train(cfg: Config, parent_run_id: str | None = None) -> str:
             )
         else:
             if not fresh:  # the run died before its first checkpoint: start it afresh
-                state = build_state(cfg, obs_shape, num_actions, device, obs_stats=True, init=init)
+                state = build_state(cfg, obs_shape, heads, device, obs_stats=True, init=init)
             start_run(cfg, tracker, init)
         del ckpt
         run_loop(cfg, state, tracker, device)
@@ -161,7 +161,8 @@ def run_loop(cfg: Config, state: TrainingState, tracker: Tracker, device: torch.
             state.update, state.elapsed_s = update, state.elapsed_s + seconds
             steps = update * batch
             row = {"update": update, "step": steps, "frames": steps * getattr(cfg.env, "frame_skip", 1),
-                   "time_s": state.elapsed_s, **state.episodes.add(rollout.episodes), **metrics,
+                   "time_s": state.elapsed_s, **state.episodes.add(rollout.episodes),
+                   "ext/rollout_reward": rollout.ext_rewards.sum(1).mean().item(), **metrics,
                    "perf/sps": batch / seconds, "perf/rollout_s": rollout_s,
                    "perf/env_s": rollout.env_seconds}  # fmt: skip
             state.curve.append(row)

@@ -11,7 +11,6 @@ import torch
 from curiosity.agent import Agent
 from curiosity.config import EnvConfig
 from curiosity.envs import env_fn
-from curiosity.networks import sample_actions
 
 ATARI_HZ = 60
 EMULATED = ("atari", "mario", "pong2p")  # consoles at 60 Hz; other families play at their env's render_fps
@@ -27,14 +26,14 @@ def record_video(agent: Agent, cfg: EnvConfig, path: Path, max_steps: int, seed:
     for steps in range(1, max_steps + 1):  # noqa: B007 (the count is returned)
         with agent.autocast():
             logits, _ = agent.policy(agent.normalise(torch.from_numpy(obs[None]).to(device)))
-        obs, reward, terminated, truncated, _ = env.step(int(sample_actions(logits.float())[0]))
+        obs, reward, terminated, truncated, _ = env.step(int(agent.heads.sample(logits.float())[0]))
         total += float(reward)
         frames.append(env.render())
         if terminated or truncated:
             break
     hz = ATARI_HZ if cfg.kind in EMULATED else env.metadata.get("render_fps") or 30
     env.close()
-    fps = hz / getattr(cfg, "frame_skip", 4)
+    fps = hz / getattr(cfg, "frame_skip", 1)
     # Double the size (nearest) so the small Atari screen is watchable; dims stay even for H.264.
     frames = [np.repeat(np.repeat(f, 2, axis=0), 2, axis=1) for f in frames]
     imageio.mimwrite(path, frames, fps=fps, codec="libx264", macro_block_size=1, quality=7)

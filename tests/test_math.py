@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 
+from curiosity.actions import ActionHeads
 from curiosity.envs import random_agent_obs_stats
 from curiosity.envs.wrappers import FrameStack, ProcessFrame84
 from curiosity.networks import ObsNormalizer
@@ -137,7 +138,7 @@ def test_ppo_losses_at_ratio_one():
     actions = torch.tensor([0, 1, 0, 1])
     old = torch.full((4,), np.log(0.5), dtype=torch.float32)
     adv = t([1.0, -2.0, 3.0, 0.0])
-    out = ppo_losses(logits, t([0.0, 1.0, 2.0, 3.0]), actions, old, adv, t([1.0, 1.0, 1.0, 1.0]), 0.1)
+    out = ppo_losses(ActionHeads(2), logits, t([0.0, 1.0, 2.0, 3.0]), actions, old, adv, t([1.0, 1.0, 1.0, 1.0]), 0.1)
     assert out["policy"].item() == pytest.approx(-adv.mean().item())
     assert out["entropy"].item() == pytest.approx(np.log(2))
     assert out["value"].item() == pytest.approx(0.5 * np.mean([1.0, 0.0, 1.0, 4.0]))
@@ -150,7 +151,7 @@ def test_ppo_policy_loss_is_pessimistically_clipped():
     logits = torch.log(t([[0.75, 0.25], [0.75, 0.25]]))
     old = torch.full((2,), np.log(0.5), dtype=torch.float32)
     adv = t([1.0, -1.0])
-    out = ppo_losses(logits, t([0.0, 0.0]), torch.tensor([0, 0]), old, adv, t([0.0, 0.0]), 0.1)
+    out = ppo_losses(ActionHeads(2), logits, t([0.0, 0.0]), torch.tensor([0, 0]), old, adv, t([0.0, 0.0]), 0.1)
     # A>0: max(-1.5, -1.1) = -1.1 (clipped); A<0: max(1.5, 1.1) = 1.5 (unclipped)
     assert out["policy"].item() == pytest.approx((-1.1 + 1.5) / 2, rel=1e-5)
     assert out["clipfrac"].item() == 1.0
@@ -179,3 +180,46 @@ def test_random_agent_obs_stats_is_mean_and_mean_of_per_pixel_std():
     np.testing.assert_allclose(mean, obs.mean(0), rtol=1e-5)
     assert std == pytest.approx(obs.std(0).mean(), rel=1e-6)
     assert mean.shape == (4, 84, 84)
+
+
+def test_multi_head_log_prob_entropy_and_one_hot_against_a_hand_computation():
+    # Two heads of sizes 2 and 3; joint action a = 3 * d1 + d2 (first head most significant).
+    heads = ActionHeads((2, 3))
+    p1, p2 = np.array([0.25, 0.75]), np.array([0.5, 0.3, 0.2])
+    logits = torch.log(t([[*p1, *p2]]).repeat(6, 1)) + t([[1.0, 1.0, -2.0, -2.0, -2.0]])  # shifts cancel per head
+    actions = torch.arange(6)
+    logp, entropy = heads.log_prob_and_entropy(logits, actions)
+    expected = [np.log(p1[a // 3] * p2[a % 3]) for a in range(6)]
+    np.testing.assert_allclose(logp.numpy(), expected, rtol=1e-6)
+    h = -(p1 * np.log(p1)).sum() - (p2 * np.log(p2)).sum()
+    np.testing.assert_allclose(entropy.numpy(), [h] * 6, rtol=1e-6)
+    assert heads.n == 6 and heads.width == 5
+    assert heads.one_hot(torch.tensor([5]), torch.float32).tolist() == [[0, 1, 0, 0, 1]]
+    # The IDF loss: minus the log-likelihood, summed over heads.
+    np.testing.assert_allclose(heads.cross_entropy(logits, actions).numpy(), -np.array(expected), rtol=1e-6)
+
+
+def test_multi_head_sampling_is_each_heads_own_distribution():
+    torch.manual_seed(0)
+    heads = ActionHeads((2, 3))
+    logits = torch.log(t([[0.25, 0.75, 0.5, 0.3, 0.2]])).repeat(60_000, 1)
+    a = heads.sample(logits)
+    first, second = (a // 3).float(), a % 3
+    assert first.mean().item() == pytest.approx(0.75, abs=0.01)
+    np.testing.assert_allclose(torch.bincount(second, minlength=3).numpy() / len(a), [0.5, 0.3, 0.2], atol=0.01)
+    assert a.min() >= 0 and a.max() < heads.n
+
+
+def test_one_head_is_the_single_categorical_to_the_bit():
+    torch.manual_seed(3)
+    logits, actions = torch.randn(64, 7), torch.randint(0, 7, (64,))
+    heads = ActionHeads(7)
+    logp, entropy = heads.log_prob_and_entropy(logits, actions)
+    logp_all = torch.log_softmax(logits, dim=-1)
+    assert torch.equal(logp, logp_all.gather(1, actions[:, None]).squeeze(1))
+    assert torch.equal(entropy, -(logp_all.exp() * logp_all).sum(-1))
+    assert torch.equal(heads.one_hot(actions, torch.float32), torch.nn.functional.one_hot(actions, 7).float())
+    torch.manual_seed(4)
+    sampled = heads.sample(logits)
+    torch.manual_seed(4)
+    assert torch.equal(sampled, torch.argmax(logits - torch.log(-torch.log(torch.rand_like(logits))), dim=-1))

@@ -7,6 +7,7 @@ import pytest
 import torch
 from torch import nn
 
+from curiosity.actions import ActionHeads
 from curiosity.agent import Agent, split_next
 from curiosity.config import AgentConfig, Feat, FeatConfig
 from curiosity.dynamics import MLPDynamics, UNetDynamics
@@ -77,7 +78,7 @@ def test_policy_heads_and_normc_init():
 
 
 def test_mlp_dynamics_concatenates_the_action_at_every_layer():
-    dyn = MLPDynamics(512, NA)
+    dyn = MLPDynamics(512, ActionHeads(NA))
     linears = [m for m in dyn.modules() if isinstance(m, nn.Linear)]
     assert len(linears) == 10  # input, 4 blocks x 2, output
     assert all(layer.in_features == 512 + NA for layer in linears)
@@ -85,7 +86,7 @@ def test_mlp_dynamics_concatenates_the_action_at_every_layer():
 
 
 def test_unet_dynamics_maps_frame_stack_to_frame_stack():
-    unet = UNetDynamics(OBS, NA)
+    unet = UNetDynamics(OBS, ActionHeads(NA))
     assert unet(torch.randn(2, *OBS), torch.tensor([0, 3])).shape == (2, *OBS)
 
 

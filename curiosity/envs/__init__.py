@@ -2,7 +2,8 @@
 
 A family is a module with
   make_env(cfg, render_mode=None) -> gymnasium.Env  whose observations are uint8 (4, 84, 84) frame
-      stacks and whose actions are Discrete; on an episode's last step its info may carry
+      stacks and whose actions are Discrete (several heads: a wrapper's `action_heads` and the joint
+      action in mixed radix, curiosity/actions.py); on an episode's last step its info may carry
       `episode_extra`, which the trainer logs as env/<key>: lists pooled over the whole run
       (Montezuma's visited rooms), numbers averaged over recent episodes (the maze's success);
   validate(cfg)  raising ConfigError with the valid choices;
@@ -20,14 +21,17 @@ from types import ModuleType
 import numpy as np
 
 from curiosity.config import ConfigError, EnvConfig
+from curiosity.envs import juggling as _juggling  # noqa: F401 (registers curiosity/Juggling-v0)
 from curiosity.envs import maze as _maze  # noqa: F401 (registers curiosity/Maze-v0 and curiosity/MazeTV-v0)
-from curiosity.envs.vector import VecEnv
+from curiosity.envs.vector import VecEnv, action_heads  # noqa: F401 (the trainer's import)
 
 FAMILIES = {
     "atari": "curiosity.envs.atari",
     "mario": "curiosity.envs.mario",
     "pong2p": "curiosity.envs.pong2p",
     "maze": "curiosity.envs.maze",
+    "juggling": "curiosity.envs.juggling",
+    "ant": "curiosity.envs.ant",
     "gym": "curiosity.envs.gym_env",
 }
 

@@ -10,14 +10,13 @@ from __future__ import annotations
 
 import difflib
 import importlib
-import itertools
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
 from curiosity.config import ConfigError, GymConfig
-from curiosity.envs.wrappers import ExtraTimeLimit, FrameSkip, FrameStack, ProcessFrame84
+from curiosity.envs.wrappers import BinnedActions, ExtraTimeLimit, FrameSkip, FrameStack, ProcessFrame84
 
 # Packages whose ids register on import (MiniWorld after the switch to headless rendering).
 PLUGINS = ("ale_py", "curiosity.envs.maze_world")
@@ -116,21 +115,6 @@ class LastFrame(gym.Wrapper):
 
     def render(self):
         return self._frame
-
-
-class BinnedActions(gym.ActionWrapper):
-    """Box actions as one Discrete choice among `bins`**dims combinations of evenly spaced values."""
-
-    def __init__(self, env: gym.Env, bins: int):
-        super().__init__(env)
-        space = env.action_space
-        assert isinstance(space, gym.spaces.Box)
-        axes = [np.linspace(lo, hi, bins) for lo, hi in zip(space.low.ravel(), space.high.ravel(), strict=True)]
-        self.table = np.array(list(itertools.product(*axes)), dtype=space.dtype).reshape(-1, *space.shape)
-        self.action_space = gym.spaces.Discrete(len(self.table))
-
-    def action(self, action):
-        return self.table[int(action)]
 
 
 def _actions(env: gym.Env, cfg: GymConfig) -> gym.Env:

@@ -21,6 +21,15 @@ from multiprocessing.shared_memory import SharedMemory
 import numpy as np
 
 
+def action_heads(env) -> tuple[int, ...]:
+    """The sizes of an env's action heads (curiosity/actions.py): a family with several declares
+    `action_heads` on a wrapper and encodes the joint action in its Discrete space; else one head."""
+    try:
+        return tuple(env.get_wrapper_attr("action_heads"))
+    except AttributeError:
+        return (int(env.action_space.n),)
+
+
 class EnvGroup:
     """A slice of the batch: steps its envs one after the other and writes observations into `obs_out`."""
 
@@ -106,7 +115,8 @@ class VecEnv:
     def __init__(self, env_fn: Callable, seeds: list[int], num_workers: int):
         probe = env_fn()
         self.observation_shape = probe.observation_space.shape
-        self.num_actions = int(probe.action_space.n)
+        self.num_actions = int(probe.action_space.n)  # joint actions
+        self.action_heads = action_heads(probe)
         probe.close()
         self.num_envs = len(seeds)
         shape = (self.num_envs, *self.observation_shape)

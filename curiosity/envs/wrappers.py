@@ -7,6 +7,7 @@ INTER_AREA, converts to grayscale differently and max-pools differently (docs/au
 
 from __future__ import annotations
 
+import itertools
 from collections import deque
 
 import gymnasium as gym
@@ -130,3 +131,40 @@ class ExtraTimeLimit(gym.Wrapper):
         if self._elapsed > self._max:
             truncated = True
         return obs, reward, terminated, truncated, info
+
+
+class BinnedActions(gym.ActionWrapper):
+    """Box actions as one Discrete choice among `bins`**dims combinations of evenly spaced values."""
+
+    def __init__(self, env: gym.Env, bins: int):
+        super().__init__(env)
+        space = env.action_space
+        assert isinstance(space, gym.spaces.Box)
+        axes = [np.linspace(lo, hi, bins) for lo, hi in zip(space.low.ravel(), space.high.ravel(), strict=True)]
+        self.table = np.array(list(itertools.product(*axes)), dtype=space.dtype).reshape(-1, *space.shape)
+        self.action_space = gym.spaces.Discrete(len(self.table))
+
+    def action(self, action):
+        return self.table[int(action)]
+
+
+class BinnedHeads(gym.ActionWrapper):
+    """Box actions as one head per dimension, each `bins` evenly spaced values (curiosity/actions.py).
+
+    The joint action is one integer in mixed radix (first dimension most significant); its digits
+    are the heads' choices. Where BinnedActions' one categorical over bins**dims outcomes grows
+    exponentially (5 bins over the Ant's 8 joints: 390 625 logits), the heads need bins * dims.
+    """
+
+    def __init__(self, env: gym.Env, bins: int):
+        super().__init__(env)
+        space = env.action_space
+        assert isinstance(space, gym.spaces.Box)
+        # (dims, bins): row j holds joint j's values
+        self.values = np.linspace(space.low.ravel(), space.high.ravel(), bins, axis=1).astype(space.dtype)
+        self.action_heads = (bins,) * self.values.shape[0]
+        self.action_space = gym.spaces.Discrete(bins ** self.values.shape[0])
+
+    def action(self, action):
+        digits = np.unravel_index(int(action), self.action_heads)
+        return self.values[np.arange(len(digits)), digits].reshape(self.env.action_space.shape)
