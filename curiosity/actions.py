@@ -21,8 +21,9 @@ from torch.nn import functional as F
 
 
 class ActionHeads:
-    def __init__(self, sizes: int | Sequence[int]):
-        self.sizes = (int(sizes),) if isinstance(sizes, int) else tuple(int(n) for n in sizes)
+    def __init__(self, sizes: ActionHeads | int | Sequence[int]):
+        given = sizes.sizes if isinstance(sizes, ActionHeads) else sizes
+        self.sizes: tuple[int, ...] = (int(given),) if isinstance(given, int) else tuple(int(n) for n in given)
         if not self.sizes or min(self.sizes) < 1:
             raise ValueError(f"action heads {self.sizes}: each needs at least one action")
         # Mixed radix, first head most significant (numpy's unravel_index order).
@@ -40,9 +41,6 @@ class ActionHeads:
 
     def __repr__(self) -> str:
         return f"ActionHeads{self.sizes}"
-
-    def __eq__(self, other: object) -> bool:
-        return isinstance(other, ActionHeads) and other.sizes == self.sizes
 
     def digits(self, actions: torch.Tensor) -> list[torch.Tensor]:
         if len(self.sizes) == 1:
@@ -62,7 +60,12 @@ class ActionHeads:
         return sum((d * s for d, s in zip(heads, self.strides, strict=True)), torch.zeros_like(heads[0]))
 
     def log_prob(self, logits: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        return self.log_prob_and_entropy(logits, actions)[0]
+        """Per-sample log pi(a|x), summed over the heads (the rollout's, every step: no entropy)."""
+        parts = [
+            F.log_softmax(head, dim=-1).gather(1, d[:, None]).squeeze(1)
+            for head, d in zip(self.split(logits), self.digits(actions), strict=True)
+        ]
+        return parts[0] if len(parts) == 1 else torch.stack(parts).sum(0)
 
     def log_prob_and_entropy(self, logits: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Per-sample log pi(a|x) and entropy, each summed over the heads."""

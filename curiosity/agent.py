@@ -46,7 +46,7 @@ class Agent(nn.Module):
     ):
         """`actions`: the env's action heads (curiosity/actions.py): their sizes, or one Discrete space's size."""
         super().__init__()
-        self.heads = actions if isinstance(actions, ActionHeads) else ActionHeads(actions)
+        self.heads = ActionHeads(actions)
         self.bf16 = bf16
         self.feat_kind = feat.kind
         self.obs_norm = ObsNormalizer(obs_shape)
@@ -104,7 +104,7 @@ class RandomAgent(nn.Module):
 
     def __init__(self, actions: ActionHeads | int | Sequence[int]):
         super().__init__()
-        self.heads = actions if isinstance(actions, ActionHeads) else ActionHeads(actions)
+        self.heads = ActionHeads(actions)
         self.obs_norm = nn.Identity()
 
     def normalise(self, obs: torch.Tensor) -> torch.Tensor:
