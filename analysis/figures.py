@@ -73,14 +73,26 @@ def _axes_style(ax, x: str, metric: str) -> None:
 
 def _plot_mean(ax, grid: np.ndarray, mean: np.ndarray, se: np.ndarray, n: np.ndarray, label: str, style: dict):
     """The mean with its band; markers when it has too few points to show as a line; the seed count
-    written where it changes along x (runs of different lengths)."""
+    written where it changes along x (a run that starts later, a NaN), and at the start when the
+    curve starts on fewer seeds than it has later. Every grid starts at frame 0, before any run's
+    first point: a curve merely starting is not a change."""
     few = np.isfinite(mean).sum() <= 2
     ax.plot(grid, mean, label=label, lw=1.5, marker="o" if few else None, ms=4, **style)
     if np.isfinite(se).any():
         ax.fill_between(grid, mean - se, mean + se, color=style["color"], alpha=0.25, lw=0)
-    for i in np.flatnonzero(np.diff(n) != 0) + 1:
+    marks = [i for i in np.flatnonzero(np.diff(n) != 0) + 1 if n[i - 1] > 0]
+    start = np.flatnonzero(n > 0)
+    if len(start) and n[start[0]] < n.max():
+        marks.insert(0, start[0])
+    for i in marks:
         if n[i] > 0 and np.isfinite(mean[i]):
             ax.annotate(f"n={int(n[i])}", (grid[i], mean[i]), fontsize=6, color=style["color"])
+
+
+def _seeds_label(method: str, counts: set[int]) -> str:
+    """A legend entry: the method and its number of seeds (a range where panels differ)."""
+    low, high = min(counts), max(counts)
+    return f"{method} (n={low})" if low == high else f"{method} (n={low}-{high})"
 
 
 def panels(study: Study, metric: str = RETURN, methods: list[str] | None = None, points: int = 100, x: str = "frames"):
@@ -104,16 +116,20 @@ def panels(study: Study, metric: str = RETURN, methods: list[str] | None = None,
                 continue
             grid = frame_grid(curves, ids, points)
             mean, se, n = mean_se(aligned(curves, ids, metric, grid))
-            label = f"{method} ({len(ids)})"
+            label = f"{method} (n={len(ids)})"
             _plot_mean(ax, grid / XSCALE.get(x, 1.0), mean, se, n, label, _style(method, used))
         ax.set_title(env, fontsize=10)
         _axes_style(ax, x, metric)
     for ax in axes.flat[len(envs) :]:
         ax.set_visible(False)
-    by_label: dict[str, Any] = {}
+    handles: dict[str, Any] = {}
+    seeds: dict[str, set[int]] = {}
     for ax in axes.flat[: len(envs)]:
         for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
-            by_label.setdefault(label.rsplit(" (", 1)[0], handle)  # drop the seed count
+            method, count = label.rsplit(" (n=", 1)
+            handles.setdefault(method, handle)
+            seeds.setdefault(method, set()).add(int(count.rstrip(")")))
+    by_label = {_seeds_label(method, seeds[method]): handle for method, handle in handles.items()}
     fig.legend(
         list(by_label.values()),
         list(by_label.keys()),

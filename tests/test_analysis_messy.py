@@ -8,7 +8,7 @@ import pytest
 from mlflow import MlflowClient
 from mlflow.entities import Metric, Param
 
-from analysis import tables
+from analysis import figures, tables
 from analysis.__main__ import main as analysis_main
 from analysis.load import load_study
 
@@ -139,6 +139,22 @@ def test_a_game_with_only_random_runs_is_never_mixed_into_normalised_scores(clie
     assert scores["rf"]["Pong"].tolist() == [1.0] and scores["random"]["Pong"].tolist() == [0.0]
     assert "Breakout: no method beats the random agent, so no normalised score; left out of the IQM" in study.issues
     assert tables.aggregate(study, reps=50).set_index("method").loc["rf", "iqm"] == pytest.approx(1.0)
+
+
+def test_figures_give_each_methods_seeds_and_write_where_the_count_changes(client, store):
+    parent = sweep_parent(client, params={"env.game": "Pong,Breakout"})
+    for seed in (0, 1):
+        public_run(client, parent, "Pong", seed, [1.0, 2.0, 3.0])
+        public_run(client, parent, "Breakout", seed, [1.0, 2.0, 3.0])
+    public_run(client, parent, "Pong", 2, [2.0, 3.0], steps=[200, 300])  # starts later, ends at the budget
+    public_run(client, parent, "Pong", 0, [4.0, 5.0], feat="idf", steps=[299, 300])  # on one grid point only
+    fig = figures.panels(load_study(parent.info.run_id, store))
+    assert sorted(t.get_text() for t in fig.legends[0].get_texts()) == ["idf (n=1)", "rf (n=2-3)"]
+    axes = {ax.get_title(): ax for ax in fig.axes if ax.get_visible()}
+    lines = {line.get_label(): line for line in axes["Pong"].get_lines()}
+    assert lines["idf (n=1)"].get_marker() == "o" and lines["rf (n=3)"].get_marker() != "o"  # one point: a marker
+    # rf starts on two seeds and the third joins at 800 frames; Breakout's two seeds span it all: nothing written.
+    assert [t.get_text() for t in axes["Pong"].texts] == ["n=2", "n=3"] and not axes["Breakout"].texts
 
 
 def test_titles_use_the_sweeps_names_not_their_hashes():

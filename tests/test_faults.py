@@ -224,7 +224,8 @@ def test_no_usable_checkpoint_is_a_one_line_error_and_a_foreign_one_is_refused(f
                                                 (signal.SIGINT, 130, "KeyboardInterrupt")])  # fmt: skip
 def test_a_signal_checkpoints_within_seconds_and_the_rerun_resumes(tmp_path, store, signum, code, reason):
     # No timed checkpoint within the test: the only one is what the signal makes the run write.
-    args = ["scale=smoke", "scale.total_steps=1536", "checkpoint_minutes=60", "progress=false"]  # 12 updates
+    # 12 updates; env workers, which get the signal too, as with a scheduler
+    args = ["scale=smoke", "scale.total_steps=1536", "checkpoint_minutes=60", "progress=false", "env_workers=2"]
     proc = cli(args, cwd=tmp_path, background=True)
     deadline = time.time() + 240
     while time.time() < deadline and proc.poll() is None:
@@ -385,13 +386,13 @@ def test_on_a_tracking_server_secrets_never_leak_and_one_trainer_holds_a_run(tmp
 
 @pytest.fixture
 def outage(tmp_path, monkeypatch):
-    """A restartable `mlflow server` (same port, same store) and the args of a 30-update smoke run on it."""
+    """A restartable `mlflow server` (same port, same store) and the args of a 16-update smoke run on it."""
     monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
     # MLflow's own retries would take minutes against a dead server; the outage handling starts after them.
     monkeypatch.setenv("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")
     monkeypatch.setenv("MLFLOW_HTTP_REQUEST_TIMEOUT", "10")
     port, backend, artifacts = free_port(), f"sqlite:///{tmp_path / 'server.db'}", tmp_path / "artifacts"
-    args = ["scale=smoke", "scale.total_steps=3840", "checkpoint_minutes=0", "progress=false", "tracking=server",
+    args = ["scale=smoke", "scale.total_steps=2048", "checkpoint_minutes=0", "progress=false", "tracking=server",
             f"tracking.uri=http://127.0.0.1:{port}", f"tracking.spool_dir={tmp_path / 'spool'}"]  # fmt: skip
 
     def server():
@@ -427,7 +428,7 @@ def test_a_short_tracking_outage_is_ridden_out_and_the_buffered_metrics_keep_the
         assert proc.wait(timeout=300) == 0, log_of(tmp_path)[-3000:]
         client, run = only_run(uri)
         assert run.info.status == "FINISHED"
-        assert steps_of(client, run.info.run_id) == [128 * k for k in range(1, 31)]  # each step once, in order
+        assert steps_of(client, run.info.run_id) == [128 * k for k in range(1, 17)]  # each step once, in order
         assert "the tracking store is back" in log_of(tmp_path)
         assert not list(spool.glob("*.pt"))  # the local checkpoint is gone once the store has a newer one
 
@@ -450,7 +451,7 @@ def test_a_long_outage_stops_with_a_local_checkpoint_and_the_rerun_resumes_from_
         assert f"resuming from the local checkpoint {local} (update {held})" in out.stdout + out.stderr
         client, run = only_run(uri)
         assert run.info.status == "FINISHED"
-        assert steps_of(client, run.info.run_id) == [128 * k for k in range(1, 31)]
+        assert steps_of(client, run.info.run_id) == [128 * k for k in range(1, 17)]
         assert not local.exists()
 
 

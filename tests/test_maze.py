@@ -323,8 +323,6 @@ def test_the_issues_commands_finish_into_mlflow_with_the_maze_metrics(tmp_path, 
     assert tv["env/success"] == 0.0 and tv["env/rooms_per_episode"] >= 1 and tv["env/tv_presses"] > 0
     assert "env/tv_presses" not in by_env["Maze"].data.metrics
     assert any(a.path == "video/agent.mp4" for a in client.list_artifacts(by_env["MazeTV"].info.run_id, "video"))
-    out = cli(["-cd", str(ROOT / "sweeps"), "-cn", "maze", "dry_run=true"], cwd=tmp_path)
-    assert out.returncode == 0 and "sweep: 12 jobs: 12 new" in out.stdout + out.stderr
 
 
 @pytest.mark.slow

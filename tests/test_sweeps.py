@@ -74,6 +74,7 @@ def test_sweep_file_grid_sizes():
     assert grid_size(["-cd", sweeps, "-cn", "fig2"]) == 8 * 4 * 3
     assert grid_size(["-cd", sweeps, "-cn", "atari48"]) == 48 * 2 * 2 * 3
     assert grid_size(["-cd", sweeps, "-cn", "sparse"]) == 5 * 2 * 3
+    assert grid_size(["-cd", sweeps, "-cn", "maze"]) == 2 * 2 * 3  # extrinsic, ext_int x rf, idf x 3 seeds
     assert grid_size(["-cd", sweeps, "-cn", "fig2", "seed=0"]) == 8 * 4
 
 

@@ -142,7 +142,8 @@ def test_finished_run_is_not_trained_again(compose_cfg, store, caplog):
 
 
 def test_kill_9_then_rerun_resumes_with_continuous_metric_steps(tmp_path, store):
-    args = ["scale=smoke", "scale.total_steps=1536", "checkpoint_minutes=0", "progress=false"]  # 12 updates
+    # 12 updates; env workers, which the killed trainer leaves behind
+    args = ["scale=smoke", "scale.total_steps=1536", "checkpoint_minutes=0", "progress=false", "env_workers=2"]
     prepare_experiment(store, "curiosity")  # so that this test's polling client never races the migrations
     proc = cli(args, cwd=tmp_path, background=True)
     client = MlflowClient(store)
