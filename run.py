@@ -14,7 +14,7 @@ from omegaconf import DictConfig
 
 from curiosity.config import ConfigError
 from curiosity.cores import available_cores, is_multirun, share_machine
-from curiosity.sweep import dry_run, parent_run_id, record_outcome, scrub_hydra_files
+from curiosity.sweep import dry_run, parent_run_id, record_outcome, scrub_hydra_files, stop_with_the_launcher
 from curiosity.tracking import CheckpointError, Diverged, Preempted, RunInProgress, TrackingOutage
 from curiosity.validation import validate
 
@@ -31,6 +31,11 @@ EXIT_SIGINT = 128 + signal.SIGINT
 @hydra.main(version_base="1.3", config_path="conf", config_name="config")
 def main(cfg: DictConfig) -> str:
     scrub_hydra_files()
+    with stop_with_the_launcher():
+        return run_job(cfg)
+
+
+def run_job(cfg: DictConfig) -> str:
     typed, cost = None, None
     try:
         typed = share_machine(validate(cfg), available_cores())

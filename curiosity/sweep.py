@@ -13,7 +13,9 @@ import json
 import logging
 import math
 import os
+import signal
 import sys
+import threading
 import time
 import traceback
 from pathlib import Path
@@ -77,6 +79,42 @@ def parent_run_id() -> str | None:
         return os.environ[PARENT_RUN_ENV]
     path = Path(HydraConfig.get().sweep.dir, PARENT_FILE)
     return path.read_text().strip() if path.exists() else None
+
+
+class stop_with_the_launcher:
+    """A joblib job stops as if preempted (checkpoint, `KILLED`, resumable) once its launcher is gone.
+
+    joblib's loky workers outlive a launcher killed on its own (`kill PID`, the OOM killer, a closed
+    ssh session under nohup): a job would train on unseen, holding its run's lease, and a re-launched
+    sweep would find its cell busy. The worker's parent is the launcher, so a new parent means it is
+    gone; the job then sends itself SIGTERM, which the trainer turns into a checkpoint and a clean stop,
+    and once the job has recorded its outcome the worker exits (loky would keep it idle, with nobody
+    to hand a result to). Other launchers need no watch: SLURM and Ray stop their own jobs.
+    """
+
+    POLL_S = 1.0
+
+    def __enter__(self):
+        self.done = threading.Event()
+        self.orphaned = False
+        if is_multirun() and "joblib" in str(HydraConfig.get().launcher.get("_target_", "")):
+            self.launcher = os.getppid()
+            threading.Thread(target=self._watch, name="launcher-watch", daemon=True).start()
+        return self
+
+    def _watch(self) -> None:
+        while not self.done.wait(self.POLL_S):
+            if os.getppid() != self.launcher:
+                log.warning("the sweep's launcher (pid %d) is gone: this job checkpoints and stops", self.launcher)
+                self.orphaned = True
+                os.kill(os.getpid(), signal.SIGTERM)
+                return
+
+    def __exit__(self, *exc) -> None:
+        self.done.set()
+        if self.orphaned:
+            logging.shutdown()
+            os._exit(128 + signal.SIGTERM)
 
 
 def record_outcome(

@@ -16,9 +16,10 @@ from omegaconf import OmegaConf
 from curiosity.config import AtariConfig
 from curiosity.cores import cpu_share
 from curiosity.envs import env_fn
+from curiosity.schema import LEASE_TAG, STOP_REASON_TAG
 from curiosity.tracking import PARENT_RUN_ENV, prepare_experiment
 from tests.conftest import CONF, ROOT, cli
-from tests.services import mlflow_server, postgres, slurm_cluster
+from tests.services import mlflow_server, postgres, slurm_cluster, wait_for
 
 
 def games_of(env_set: str) -> list[str]:
@@ -189,6 +190,45 @@ def test_killed_sweep_rerun_finishes_only_the_rest(tmp_path, store):
         assert sorted(steps) == [128 * k for k in range(1, 7)]
     summary = next(line for line in out.stdout.splitlines() if line.startswith("sweep: 4 jobs"))
     assert f"{len(done_before)} already finished" in summary
+
+
+@pytest.mark.slow
+def test_the_jobs_of_a_killed_launcher_checkpoint_and_stop_and_the_rerun_resumes_them(tmp_path, store):
+    sweep = ["-m", "scale=smoke", "scale.total_steps=1536", "checkpoint_minutes=60", "progress=false", "seed=0,1",
+             "hydra.launcher.n_jobs=2"]  # fmt: skip  # two jobs of 12 updates at once
+    prepare_experiment(store, "curiosity")
+    proc = cli(sweep, cwd=tmp_path, background=True)
+
+    def job_logs():
+        return [p.read_text() for p in sorted(tmp_path.glob("multirun/*/*/*/run.log"))]
+
+    wait_for(lambda: len(job_logs()) == 2 and all("update 2 " in t for t in job_logs()), 240, "both jobs' update 2")
+    os.kill(proc.pid, signal.SIGKILL)  # the launcher alone, as the OOM killer does; its loky workers live on
+    proc.wait(timeout=30)
+
+    def workers_gone():
+        try:
+            os.killpg(proc.pid, 0)  # any process left in the launcher's group
+        except ProcessLookupError:
+            return True
+        return False
+
+    wait_for(workers_gone, 60, "the killed launcher's workers to exit")
+    _, _, children = runs_of(store)
+    assert len(children) == 2 and all(r.info.status == "KILLED" for r in children)
+    assert all(r.data.tags[STOP_REASON_TAG].startswith("Preempted: SIGTERM") for r in children)
+    assert not any(LEASE_TAG in r.data.tags for r in children)  # released: the rerun need not wait
+    assert all("is gone: this job checkpoints and stops" in t for t in job_logs())
+
+    out = cli(sweep, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "sweep: 2 jobs: 2 finished" in out.stdout
+    assert sum("resumed from update" in t for t in job_logs()) == 2
+    client, _, children = runs_of(store)
+    for run in children:
+        assert run.info.status == "FINISHED"
+        steps = [m.step for m in client.get_metric_history(run.info.run_id, "perf/sps")]
+        assert steps == [128 * k for k in range(1, 13)]  # each step once: the resumed half did not repeat it
 
 
 @pytest.mark.slow
