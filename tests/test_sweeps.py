@@ -174,7 +174,7 @@ def test_killed_sweep_rerun_finishes_only_the_rest(tmp_path, store):
         if any(r.info.status == "FINISHED" for r in children) and len(children) < 4:
             break
         time.sleep(0.5)
-    os.killpg(proc.pid, signal.SIGKILL)  # the launcher, its joblib workers and their env workers
+    os.killpg(proc.pid, signal.SIGKILL)  # the launcher and its joblib workers (smoke envs step in-process)
     proc.wait(timeout=30)
     _, _, children = runs_of(store)
     done_before = {r.info.run_id for r in children if r.info.status == "FINISHED"}
