@@ -86,10 +86,10 @@ class stop_with_the_launcher:
 
     joblib's loky workers outlive a launcher killed on its own (`kill PID`, the OOM killer, a crash):
     a job would train on unseen, holding its run's lease, and a re-launched sweep would find its cell
-    busy. The worker's parent is the launcher, so a new parent means it is
-    gone; the job then sends itself SIGTERM, which the trainer turns into a checkpoint and a clean stop,
-    and once the job has recorded its outcome the worker exits (loky would keep it idle, with nobody
-    to hand a result to). Other launchers need no watch: SLURM and Ray stop their own jobs.
+    busy. The worker's parent is the launcher, so a new parent means it is gone; the job then sends
+    itself SIGTERM, which the trainer turns into a checkpoint and a clean stop, and once the job has
+    recorded its outcome the worker exits (loky would keep it idle, with nobody to hand a result to).
+    Other launchers need no watch: SLURM and Ray stop their own jobs.
     """
 
     POLL_S = 1.0
