@@ -11,3 +11,7 @@ import os
 # torch reads the variable once, at its first allocation, so it is set before anything imports torch;
 # setdefault leaves a user's own choice (THP_MEM_ALLOC_ENABLE=0) alone.
 os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
+
+from curiosity.malloc import configure_malloc  # noqa: E402  (after the variable above, before torch)
+
+MALLOC = configure_malloc()

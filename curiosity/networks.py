@@ -18,7 +18,12 @@ LEAKY_SLOPE = 0.2
 
 
 def leaky_relu(x: torch.Tensor) -> torch.Tensor:
-    return F.leaky_relu(x, LEAKY_SLOPE)
+    """In place, so only for a layer's fresh output: no second activation-sized buffer per layer.
+
+    Same numbers as out of place. Autograd keeps the result for the backward pass (the slope is
+    positive, so the result's sign is the input's), and none of the layers here needs its output.
+    """
+    return F.leaky_relu_(x, LEAKY_SLOPE)
 
 
 def normc_(layer: nn.Linear, std: float = 1.0) -> nn.Linear:

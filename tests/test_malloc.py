@@ -1,0 +1,63 @@
+"""Large blocks come from a heap that keeps freed memory (curiosity/malloc.py), checked in a fresh interpreter."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+# A 200 MB tensor: how much of it glibc mapped on its own (mallinfo2's hblkhd), and how much of it
+# stays resident once freed (ready for the next minibatch's same-sized block).
+PROBE = """
+import ctypes, json
+import curiosity
+import torch
+
+class Mallinfo2(ctypes.Structure):
+    _fields_ = [(name, ctypes.c_size_t) for name in ("arena", "ordblks", "smblks", "hblks", "hblkhd",
+                                                      "usmblks", "fsmblks", "uordblks", "fordblks", "keepcost")]
+
+libc = ctypes.CDLL(None)
+libc.mallinfo2.restype = Mallinfo2
+rss = lambda: int(open("/proc/self/statm").read().split()[1]) * 4096
+mapped, resident = libc.mallinfo2().hblkhd, rss()
+x = torch.ones(50_000_000)
+mapped = libc.mallinfo2().hblkhd - mapped
+del x
+print(json.dumps({"malloc": curiosity.MALLOC, "mapped": mapped, "kept": rss() - resident}))
+"""
+BLOCK = 200_000_000
+
+pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="glibc's allocator")
+
+
+def probe(**env: str) -> dict:
+    clean = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_") and k != "GLIBC_TUNABLES"}
+    out = subprocess.run([sys.executable, "-c", PROBE], env=clean | env, capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_a_large_block_comes_from_the_heap_and_stays_for_reuse():
+    got = probe()
+    assert got["malloc"] == "retain"
+    assert got["mapped"] == 0, got
+    assert got["kept"] > 0.9 * BLOCK, got
+
+
+@pytest.mark.parametrize("env", [{"CURIOSITY_MALLOC": "system"}, {"MALLOC_MMAP_THRESHOLD_": "33554432"},
+                                 {"GLIBC_TUNABLES": "glibc.malloc.trim_threshold=1000000"}])  # fmt: skip
+def test_system_malloc_or_the_users_own_tunables_leave_glibc_to_map_and_unmap_it(env):
+    got = probe(**env)
+    assert got["malloc"] == "system"
+    assert got["mapped"] >= BLOCK, got
+    assert got["kept"] < 0.1 * BLOCK, got
+
+
+def test_a_bad_choice_names_the_valid_ones():
+    env = {**os.environ, "CURIOSITY_MALLOC": "jemalloc"}
+    out = subprocess.run([sys.executable, "-c", "import curiosity"], env=env, capture_output=True, text=True)
+    assert out.returncode != 0
+    assert "CURIOSITY_MALLOC='jemalloc' is not one of retain, system" in out.stderr
