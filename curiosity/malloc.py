@@ -6,7 +6,7 @@ output and gradient), so the kernel faults in and zeroes every one of them again
 about a quarter of `learn`'s time went to the kernel. Here large blocks come from the heap instead,
 and the heap is never trimmed, so the next minibatch reuses the memory the last one freed (the
 optimisation epochs 1.14-1.40x faster, benchmarks/RESULTS.md). The price is the heap's high-water
-mark, fragmentation included: peak RSS 5-17 % higher there; it settles after the first update.
+mark, fragmentation included: peak RSS 5-26 % higher there; it settles after the first update.
 
 `CURIOSITY_MALLOC=system` keeps glibc's own behaviour; so does setting one of these glibc tunables
 yourself (`MALLOC_MMAP_MAX_`, `glibc.malloc.mmap_max` in `GLIBC_TUNABLES`, and so on for the others in
