@@ -1,8 +1,16 @@
-"""Freed memory stays in the process (glibc), so an update's activations stop page-faulting afresh.
+"""How this process allocates memory: huge pages, and freed memory kept for the next minibatch.
 
-glibc gives every allocation above 32 MB its own mmap and unmaps it on free. An update allocates and
-frees about 1 GB of such blocks per minibatch at 128 envs (the normalised batch, each convolution's
-output and gradient), so the kernel faults in and zeroes every one of them again: with rf in fp32,
+An update allocates and frees hundreds of 25-250 MB activations. Two process-wide choices, made when
+`curiosity` is imported (before torch):
+
+Huge pages. PyTorch's CPU allocator backs tensors of 2 MB and more with transparent huge pages when
+THP_MEM_ALLOC_ENABLE is set (pytorch/pytorch#93888), rather than faulting each in 4 KB at a time
+(turning one minibatch's uint8 stacks into float: 48 ms -> 21 ms). A user's own
+THP_MEM_ALLOC_ENABLE=0 is left alone.
+
+Freed memory kept (glibc). glibc gives every allocation above 32 MB its own mmap and unmaps it on
+free. A minibatch at 128 envs allocates and frees about 1 GB of such blocks (the normalised batch,
+each convolution's output and gradient), so the kernel faults in and zeroes every one of them again: with rf in fp32,
 about a quarter of `learn`'s time went to the kernel. Here large blocks come from the heap instead,
 and the heap is never trimmed, so the next minibatch reuses the memory the last one freed (the
 optimisation epochs 1.14-1.40x faster, benchmarks/RESULTS.md). The price is the heap's high-water
@@ -31,14 +39,16 @@ def users_own_tunables() -> bool:
     return any(f"MALLOC_{name.upper()}_" in os.environ or f"glibc.malloc.{name}" in tunables for name in USERS_OWN)
 
 
-def configure_malloc() -> str:
-    """Apply `CURIOSITY_MALLOC` (default `retain`) to this process; returns what is in force."""
+def configure_allocator() -> str:
+    """Huge pages unless the user said otherwise; then `CURIOSITY_MALLOC` (default `retain`); returns the latter."""
+    os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
     choice = os.environ.get(ENV, "retain")
     if choice not in CHOICES:
         raise ValueError(f"{ENV}={choice!r} is not one of {', '.join(CHOICES)}")
     if choice == "system" or platform.libc_ver()[0] != "glibc" or users_own_tunables():
         return "system"
     libc = ctypes.CDLL(None)
-    if not (libc.mallopt(M_MMAP_MAX, 0) and libc.mallopt(M_TRIM_THRESHOLD, NEVER_TRIM)):
+    # The trim threshold first: with mmap off but the heap still trimmed, freed blocks would go back anyway.
+    if not libc.mallopt(M_TRIM_THRESHOLD, NEVER_TRIM) or not libc.mallopt(M_MMAP_MAX, 0):
         return "system"
     return "retain"

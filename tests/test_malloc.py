@@ -1,4 +1,4 @@
-"""Large blocks come from a heap that keeps freed memory (curiosity/malloc.py), checked in a fresh interpreter."""
+"""The process's allocator choices (curiosity/malloc.py), checked in a fresh interpreter."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import pytest
 # A 200 MB tensor: how much of it glibc mapped on its own (mallinfo2's hblkhd), and how much of it
 # stays resident once freed (ready for the next minibatch's same-sized block).
 PROBE = """
-import ctypes, json
+import ctypes, json, os
 import curiosity
 import torch
 
@@ -27,7 +27,8 @@ mapped, resident = libc.mallinfo2().hblkhd, rss()
 x = torch.ones(50_000_000)
 mapped = libc.mallinfo2().hblkhd - mapped
 del x
-print(json.dumps({"malloc": curiosity.MALLOC, "mapped": mapped, "kept": rss() - resident}))
+print(json.dumps({"malloc": curiosity.MALLOC, "mapped": mapped, "kept": rss() - resident,
+                  "huge_pages": os.environ["THP_MEM_ALLOC_ENABLE"]}))
 """
 BLOCK = 200_000_000
 
@@ -35,7 +36,8 @@ pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="glibc's allocat
 
 
 def probe(**env: str) -> dict:
-    clean = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_") and k != "GLIBC_TUNABLES"}
+    ours = ("GLIBC_TUNABLES", "THP_MEM_ALLOC_ENABLE", "CURIOSITY_MALLOC")  # this process may carry its own
+    clean = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_") and k not in ours}
     out = subprocess.run([sys.executable, "-c", PROBE], env=clean | env, capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -45,6 +47,11 @@ def test_a_large_block_comes_from_the_heap_and_stays_for_reuse():
     assert got["malloc"] == "retain"
     assert got["mapped"] == 0, got
     assert got["kept"] > 0.9 * BLOCK, got
+    assert got["huge_pages"] == "1"
+
+
+def test_a_users_own_huge_page_choice_is_left_alone():
+    assert probe(THP_MEM_ALLOC_ENABLE="0")["huge_pages"] == "0"
 
 
 @pytest.mark.parametrize("env", [{"CURIOSITY_MALLOC": "system"}, {"MALLOC_MMAP_THRESHOLD_": "33554432"},
