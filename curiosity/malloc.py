@@ -10,10 +10,10 @@ THP_MEM_ALLOC_ENABLE=0 is left alone.
 
 Freed memory kept (glibc). glibc gives every allocation above 32 MB its own mmap and unmaps it on
 free. A minibatch at 128 envs allocates and frees about 1 GB of such blocks (the normalised batch,
-each convolution's output and gradient), so the kernel faults in and zeroes every one of them again: with rf in fp32,
-about a quarter of `learn`'s time went to the kernel. Here large blocks come from the heap instead,
-and the heap is never trimmed, so the next minibatch reuses the memory the last one freed (the
-optimisation epochs 1.14-1.40x faster, benchmarks/RESULTS.md). The price is the heap's high-water
+each convolution's output and gradient), so the kernel faults in and zeroes every one of them
+again (rf fp32: 37 s of kernel time over four `learn`s of 28-32 s). Here large blocks come from the
+heap instead, and the heap is never trimmed, so the next minibatch reuses the memory the last one
+freed (the optimisation epochs 1.14-1.40x faster, benchmarks/RESULTS.md). The price is the heap's high-water
 mark, fragmentation included: peak RSS 5-26 % higher there; it settles after the first update.
 
 `CURIOSITY_MALLOC=system` keeps glibc's own behaviour; so does setting one of these glibc tunables
