@@ -14,9 +14,11 @@ from omegaconf import DictConfig
 
 from curiosity.config import ConfigError
 from curiosity.cores import available_cores, is_multirun, share_machine
-from curiosity.sweep import dry_run, parent_run_id, record_outcome, scrub_hydra_files, stop_with_the_launcher
-from curiosity.tracking import CheckpointError, Diverged, Preempted, RunInProgress, TrackingOutage
 from curiosity.validation import validate
+
+# The env workers are spawned processes, and spawn imports this module again in each of them: so
+# MLflow (with pandas and pyarrow) and torch load inside the functions below, never at the top, and a
+# worker holds its envs and little else (tests/test_envs.py: test_env_workers_stay_light).
 
 log = logging.getLogger("curiosity")
 
@@ -30,12 +32,16 @@ EXIT_SIGINT = 128 + signal.SIGINT
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="config")
 def main(cfg: DictConfig) -> str:
+    from curiosity.sweep import scrub_hydra_files, stop_with_the_launcher
+
     scrub_hydra_files()
     with stop_with_the_launcher():
         return run_job(cfg)
 
 
 def run_job(cfg: DictConfig) -> str:
+    from curiosity.sweep import dry_run, parent_run_id, record_outcome
+
     typed, cost = None, None
     try:
         typed = share_machine(validate(cfg), available_cores())
@@ -54,6 +60,9 @@ def run_job(cfg: DictConfig) -> str:
 
 def stopped(err: BaseException, typed) -> str:
     """One line saying why, and the exit status (single run) or the outcome (multirun job) that goes with it."""
+    from curiosity.sweep import record_outcome
+    from curiosity.tracking import CheckpointError, Diverged, Preempted, RunInProgress, TrackingOutage
+
     expected = (ConfigError, RunInProgress, CheckpointError, Diverged, TrackingOutage, Preempted, KeyboardInterrupt)
     if not isinstance(err, expected) and not isinstance(err, Exception):
         raise err  # SystemExit and the like: not ours to report

@@ -1,6 +1,9 @@
 """Wrapper and vector-env semantics (docs/authors-code.md §2.2, §5.1): same-step reset, raw returns, caps, max-pool."""
 
 import functools
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -129,6 +132,19 @@ def test_vec_env_reports_worker_errors():
         venv.reset()
         with pytest.raises(RuntimeError, match="boom"):
             venv.step(np.array([0, 0]))
+
+
+def test_env_workers_stay_light():
+    """Spawn runs the parent's main module again in every env worker, as `__mp_main__`; for run.py
+    that must not load the trainer's heavy libraries (about 150 MB per worker when it did)."""
+    heavy = ("torch", "mlflow", "pandas", "pyarrow")
+    probe = (
+        "import runpy, sys; runpy.run_path('run.py', run_name='__mp_main__'); "
+        f"print([m for m in {heavy!r} if m in sys.modules])"
+    )
+    root = Path(__file__).resolve().parent.parent
+    out = subprocess.run([sys.executable, "-c", probe], cwd=root, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
 
 
 def test_atari_env_observation_and_action_space():
