@@ -20,7 +20,7 @@ import torch
 from omegaconf import OmegaConf
 from tqdm import tqdm
 
-from curiosity.config import Config, PolicyKind, flatten, to_plain
+from curiosity.config import Config, PolicyKind, Precision, flatten, to_plain
 from curiosity.cores import available_cores
 from curiosity.envs import action_heads, env_fn, env_label, make_vec_env
 from curiosity.finetune import initial_weights
@@ -63,6 +63,19 @@ def set_tf32(allowed: bool) -> None:
         torch.backends.cuda.matmul.allow_tf32 = allowed
 
 
+def slow_bf16(precision: Precision, device: torch.device) -> str | None:
+    """Why precision=bf16 would be slow here, or None. oneDNN has bf16 kernels for AVX-512 and AMX CPUs
+    only; elsewhere (AVX2) bf16 convolutions take a fallback path (benchmarks/RESULTS.md, 2026-12-17)."""
+    if precision != Precision.bf16 or device.type != "cpu" or torch.ops.mkldnn._is_mkldnn_bf16_supported():
+        return None
+    isa = torch.backends.cpu.get_cpu_capability()
+    return (
+        f"precision=bf16 on a CPU without bf16 kernels in oneDNN ({isa}; they need AVX-512, best with AMX): "
+        "bf16 convolutions take a slow fallback path (the policy's forward and backward 18x slower than in fp32 "
+        "on an AVX2 EPYC). Training goes on as asked; precision=fp32 is faster on this machine"
+    )
+
+
 def env_seeds(seed: int, start_update: int, num_envs: int) -> list[int]:
     """Independent seeds per env; a resumed run gets new ones so it does not replay its first episodes."""
     return [int(s) for s in np.random.SeedSequence([seed, start_update]).generate_state(num_envs)]
@@ -84,6 +97,8 @@ def train(cfg: Config, parent_run_id: str | None = None) -> str:
     torch.set_num_threads(cfg.threads or available_cores())
     device = resolve_device(cfg.device)
     set_tf32(cfg.tf32)
+    if (why := slow_bf16(cfg.precision, device)) is not None:
+        log.warning("%s", why)
     probe = env_fn(cfg.env)()
     obs_shape, heads = probe.observation_space.shape, action_heads(probe)
     probe.close()

@@ -133,6 +133,20 @@ def test_tf32_is_off_unless_asked(compose_cfg, store):
     torch.backends.cudnn.conv.fp32_precision = torch.backends.cuda.matmul.fp32_precision = "ieee"
 
 
+def test_bf16_on_a_cpu_without_bf16_units_warns(compose_cfg, store, caplog):
+    import torch
+
+    # Where oneDNN has no bf16 kernels (AVX2 CPUs), bf16 convolutions take a slow path: say so, then train as asked.
+    without = not torch.ops.mkldnn._is_mkldnn_bf16_supported()
+    with caplog.at_level("WARNING", logger="curiosity.trainer"):
+        assert train(smoke_cfg(compose_cfg, "video.enabled=false", "precision=bf16")) == "finished"
+    assert ("precision=bf16 on a CPU without bf16 kernels" in caplog.text) == without
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="curiosity.trainer"):
+        assert train(smoke_cfg(compose_cfg, "video.enabled=false")) == "finished"
+    assert "precision=bf16" not in caplog.text
+
+
 def test_finished_run_is_not_trained_again(compose_cfg, store, caplog):
     cfg = smoke_cfg(compose_cfg)
     assert train(cfg) == "finished"
