@@ -133,7 +133,7 @@ def test_tf32_is_off_unless_asked(compose_cfg, store):
     torch.backends.cudnn.conv.fp32_precision = torch.backends.cuda.matmul.fp32_precision = "ieee"
 
 
-def test_bf16_on_a_cpu_without_bf16_units_warns(compose_cfg, store, caplog):
+def test_bf16_on_a_cpu_without_bf16_kernels_warns(compose_cfg, store, caplog):
     import torch
 
     # Where oneDNN has no bf16 kernels (AVX2 CPUs), bf16 convolutions take a slow path: say so, then train as asked.
