@@ -1,4 +1,4 @@
-"""How this process allocates memory: huge pages, and freed memory kept for the next minibatch.
+"""How this process allocates memory: huge pages, and (opt-in) freed memory kept for the next minibatch.
 
 An update allocates and frees hundreds of 25-250 MB activations. Two process-wide choices, made when
 `curiosity` is imported (before torch):
@@ -8,17 +8,20 @@ THP_MEM_ALLOC_ENABLE is set (pytorch/pytorch#93888), rather than faulting each i
 (turning one minibatch's uint8 stacks into float: 48 ms -> 21 ms). A user's own
 THP_MEM_ALLOC_ENABLE=0 is left alone.
 
-Freed memory kept (glibc). glibc gives every allocation above 32 MB its own mmap and unmaps it on
-free. A minibatch at 128 envs allocates and frees about 1 GB of such blocks (the normalised batch,
-each convolution's output and gradient), so the kernel faults in and zeroes every one of them
-again (rf fp32: 37 s of kernel time over four `learn`s of 28-32 s). Here large blocks come from the
-heap instead, and the heap is never trimmed, so the next minibatch reuses the memory the last one
-freed (the optimisation epochs 1.14-1.40x faster, benchmarks/RESULTS.md). The price is the heap's high-water
-mark, fragmentation included: peak RSS 5-26 % higher there; it settles after the first update.
+Freed memory kept (glibc), with CURIOSITY_MALLOC=retain. glibc gives every allocation above 32 MB its
+own mmap and unmaps it on free. A minibatch at 128 envs allocates and frees about 1 GB of such blocks
+(the normalised batch, each convolution's output and gradient), so the kernel faults in and zeroes
+every one of them again (rf fp32: 37 s of kernel time over four `learn`s of 28-32 s). With `retain`,
+large blocks come from the heap instead, and the heap is never trimmed, so the next minibatch reuses
+the memory the last one freed: the optimisation epochs 1.14-1.40x faster on a Xeon with AMX, 1.09-1.10x
+on an AVX2-only EPYC (benchmarks/RESULTS.md). The price is the heap's high-water mark, fragmentation
+included: peak RSS 5-26 % higher, the trainer's own 200-500 MB at 128 envs. On a cluster a job
+sized by what earlier runs used would be killed for that, so glibc's own behaviour is the default
+(`system`) and the speed is opt-in.
 
-`CURIOSITY_MALLOC=system` keeps glibc's own behaviour; so does setting one of these glibc tunables
-yourself (`MALLOC_MMAP_MAX_`, `glibc.malloc.mmap_max` in `GLIBC_TUNABLES`, and so on for the others in
-`USERS_OWN`). Elsewhere than glibc this does nothing.
+Setting one of the glibc tunables `retain` would set yourself (`MALLOC_MMAP_MAX_`,
+`glibc.malloc.mmap_max` in `GLIBC_TUNABLES`, and so on for the others in `USERS_OWN`) wins over it.
+Elsewhere than glibc `retain` does nothing.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ import os
 import platform
 
 ENV = "CURIOSITY_MALLOC"
-CHOICES = ("retain", "system")
+CHOICES = ("system", "retain")
 M_TRIM_THRESHOLD, M_MMAP_MAX = -1, -4  # glibc's malloc.h
 NEVER_TRIM = 2**31 - 1  # mallopt takes an int: the heap's top is returned only past 2 GB free
 USERS_OWN = ("mmap_max", "mmap_threshold", "trim_threshold", "top_pad")  # glibc's names for these settings
@@ -40,9 +43,9 @@ def users_own_tunables() -> bool:
 
 
 def configure_allocator() -> str:
-    """Huge pages unless the user said otherwise; then `CURIOSITY_MALLOC` (default `retain`); returns the latter."""
+    """Huge pages unless the user said otherwise; then `CURIOSITY_MALLOC` (default `system`); returns the latter."""
     os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
-    choice = os.environ.get(ENV, "retain")
+    choice = os.environ.get(ENV, "system")
     if choice not in CHOICES:
         raise ValueError(f"{ENV}={choice!r} is not one of {', '.join(CHOICES)}")
     if choice == "system" or platform.libc_ver()[0] != "glibc" or users_own_tunables():

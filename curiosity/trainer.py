@@ -20,6 +20,7 @@ import torch
 from omegaconf import OmegaConf
 from tqdm import tqdm
 
+import curiosity
 from curiosity.config import Config, PolicyKind, Precision, flatten, to_plain
 from curiosity.cores import available_cores
 from curiosity.envs import action_heads, env_fn, env_label, make_vec_env
@@ -31,6 +32,7 @@ from curiosity.schema import (
     CONFIG_ARTIFACT,
     CORES_TAG,
     HARDWARE_TAG,
+    MALLOC_TAG,
     MUST_BE_FINITE,
     VIDEO_ARTIFACT,
     redact,
@@ -110,8 +112,8 @@ def train(cfg: Config, parent_run_id: str | None = None) -> str:
     label, feat = env_label(cfg.env), cfg.feat.kind.value if learning else "none"
     hardware = torch.cuda.get_device_name(device) if device.type == "cuda" else device.type
     tags = {"env": label, "env_family": cfg.env.kind, "feat": feat, "agent": cfg.agent.name,
-            "scale": cfg.scale.name, "seed": str(cfg.seed), "git_sha": git_sha(),
-            HARDWARE_TAG: hardware, CORES_TAG: str(torch.get_num_threads())}  # fmt: skip
+            "scale": cfg.scale.name, "seed": str(cfg.seed), "git_sha": git_sha(), HARDWARE_TAG: hardware,
+            CORES_TAG: str(torch.get_num_threads()), MALLOC_TAG: curiosity.MALLOC}  # fmt: skip
     name = f"{label}-{feat if learning else cfg.agent.name}-s{cfg.seed}"
     with Tracker(cfg.tracking, key, name, tags, parent_run_id) as tracker, preemption_signals():
         log.info("MLflow store %s (run %s, run_key %s)", tracker.uri, tracker.run_id, key)

@@ -42,22 +42,29 @@ def probe(**env: str) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def test_a_large_block_comes_from_the_heap_and_stays_for_reuse():
+def test_by_default_glibc_maps_a_large_block_and_unmaps_it_when_freed():
     got = probe()
+    assert got["malloc"] == "system"
+    assert got["mapped"] >= BLOCK, got
+    assert got["kept"] < 0.1 * BLOCK, got
+    assert got["huge_pages"] == "1"
+
+
+def test_retain_takes_a_large_block_from_the_heap_and_keeps_it_for_reuse():
+    got = probe(CURIOSITY_MALLOC="retain")
     assert got["malloc"] == "retain"
     assert got["mapped"] == 0, got
     assert got["kept"] > 0.9 * BLOCK, got
-    assert got["huge_pages"] == "1"
 
 
 def test_a_users_own_huge_page_choice_is_left_alone():
     assert probe(THP_MEM_ALLOC_ENABLE="0")["huge_pages"] == "0"
 
 
-@pytest.mark.parametrize("env", [{"CURIOSITY_MALLOC": "system"}, {"MALLOC_MMAP_THRESHOLD_": "33554432"},
+@pytest.mark.parametrize("env", [{"MALLOC_MMAP_THRESHOLD_": "33554432"},
                                  {"GLIBC_TUNABLES": "glibc.malloc.trim_threshold=1000000"}])  # fmt: skip
-def test_system_malloc_or_the_users_own_tunables_leave_glibc_to_map_and_unmap_it(env):
-    got = probe(**env)
+def test_the_users_own_tunables_win_over_retain(env):
+    got = probe(CURIOSITY_MALLOC="retain", **env)
     assert got["malloc"] == "system"
     assert got["mapped"] >= BLOCK, got
     assert got["kept"] < 0.1 * BLOCK, got
@@ -67,4 +74,4 @@ def test_a_bad_choice_names_the_valid_ones():
     env = {**os.environ, "CURIOSITY_MALLOC": "jemalloc"}
     out = subprocess.run([sys.executable, "-c", "import curiosity"], env=env, capture_output=True, text=True)
     assert out.returncode != 0
-    assert "CURIOSITY_MALLOC='jemalloc' is not one of retain, system" in out.stderr
+    assert "CURIOSITY_MALLOC='jemalloc' is not one of system, retain" in out.stderr

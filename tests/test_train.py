@@ -14,7 +14,7 @@ from tests.conftest import cli
 
 pytestmark = pytest.mark.slow
 
-EXPECTED_TAGS = {"env", "env_family", "feat", "agent", "scale", "seed", "run_key", "git_sha", "checkpoint"}
+EXPECTED_TAGS = {"env", "env_family", "feat", "agent", "scale", "seed", "run_key", "git_sha", "checkpoint", "malloc"}
 EXPECTED_METRICS = {
     "ext/episodes",
     "int/reward_mean",
@@ -51,6 +51,7 @@ def test_each_feat_trains_into_mlflow(tmp_path, store, feat):
     assert EXPECTED_TAGS <= set(run.data.tags)
     assert (run.data.tags["env"], run.data.tags["feat"], run.data.tags["seed"]) == ("Pong", feat, "3")
     assert len(run.data.tags["run_key"]) == 16
+    assert run.data.tags["malloc"] in ("system", "retain")
     assert EXPECTED_METRICS <= set(run.data.metrics)
     assert [m.step for m in client.get_metric_history(run.info.run_id, "perf/sps")] == [128, 256]
     assert run.data.params["feat.kind"] == feat and run.data.params["scale.num_envs"] == "8"
