@@ -182,7 +182,7 @@ def storage(num_envs: int = 2048, num_steps: int = 128) -> dict:
             "ratio": stored / unique, "full_stacks_gb": num_envs * num_steps * k * h * w / 1e9}  # fmt: skip
 
 
-def numerics(args) -> dict:
+def numerics(args, num_envs: int = 16, num_steps: int = 64) -> dict:
     """bf16 against fp32 on the same rollout and weights: intrinsic rewards and the first minibatch's losses."""
     import numpy as np
     import torch
@@ -197,8 +197,8 @@ def numerics(args) -> dict:
     torch.set_num_threads(args.threads)
     env_cfg = env_config(args)
     out = {}
-    with make_vec_env(env_cfg, list(range(16)), 0) as venv:
-        rollout = RolloutCollector(venv, 64, torch.device("cpu")).collect(RandomAgent(venv.action_heads))
+    with make_vec_env(env_cfg, list(range(num_envs)), 0) as venv:
+        rollout = RolloutCollector(venv, num_steps, torch.device("cpu")).collect(RandomAgent(venv.action_heads))
         mean, std = random_agent_obs_stats(env_fn(env_cfg), 500, 0)
     for feat in args.feats:
         torch.manual_seed(0)

@@ -90,7 +90,9 @@ def mlflow_server(backend_uri: str, artifacts: Path, port: int | None = None):
     cmd = [str(mlflow), "server", "--backend-store-uri", backend_uri, "--serve-artifacts"]
     cmd += ["--artifacts-destination", str(artifacts), "--host", "127.0.0.1", "--port", str(port), "--workers", "2"]
     log = open(artifacts.parent / "mlflow-server.log", "a")
-    env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true"}
+    # MLflow 3's server also starts four huey job consumers, each a whole MLflow import (270 MB), for
+    # server-side jobs these tests never submit: on two cores they slowed every start and restart.
+    env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true", "MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"}
     proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
     uri = f"http://127.0.0.1:{port}"
 

@@ -38,8 +38,10 @@ def test_quick_benchmark_prints_a_table(env):
 @pytest.mark.parametrize("feat", ["rf", "idf", "vae", "pixels"])
 def test_bf16_intrinsic_rewards_and_losses_match_fp32(feat):
     # The tolerance stated in the README: every quantity within 2% (mean relative difference) and
-    # intrinsic rewards correlated above 0.999 with their fp32 values.
-    result = load_benchmark().numerics(SimpleNamespace(threads=2, env="atari", game="Breakout", feats=[feat]))[feat]
+    # intrinsic rewards correlated above 0.999 with their fp32 values. A quarter of `--numerics`'s
+    # batch (8 envs x 32 steps): on a CPU without bf16 kernels bf16 is 18x slower (README).
+    args = SimpleNamespace(threads=2, env="atari", game="Breakout", feats=[feat])
+    result = load_benchmark().numerics(args, num_envs=8, num_steps=32)[feat]
     assert result["reward_corr"] > 0.999
     for key, rel in result["rel_diff"].items():
         assert rel < 0.02, (key, rel)

@@ -135,7 +135,8 @@ def test_observations_normalised_into_bf16_change_no_result(kind):
     assert torch.equal(x, plain.to(x.dtype))
     actions = torch.arange(2 * 149) % NA
     outputs = []
-    for inp in (x, plain):
+    # vae and pixels get the float32 batch itself (just checked), so only rf and idf run the networks.
+    for inp in (x, plain) if x.dtype == torch.bfloat16 else ():
         with agent.autocast():
             enc, enc_next = agent.encode(inp, 2, 149)
             error = agent.dynamics_error(enc.features, enc_next.features, actions)
