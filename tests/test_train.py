@@ -7,6 +7,7 @@ import time
 import pytest
 from mlflow import MlflowClient
 
+from curiosity.malloc import CHOICES
 from curiosity.tracking import prepare_experiment
 from curiosity.trainer import train
 from curiosity.validation import validate
@@ -51,7 +52,7 @@ def test_each_feat_trains_into_mlflow(tmp_path, store, feat):
     assert EXPECTED_TAGS <= set(run.data.tags)
     assert (run.data.tags["env"], run.data.tags["feat"], run.data.tags["seed"]) == ("Pong", feat, "3")
     assert len(run.data.tags["run_key"]) == 16
-    assert run.data.tags["malloc"] in ("system", "retain")
+    assert run.data.tags["malloc"] in CHOICES
     assert EXPECTED_METRICS <= set(run.data.metrics)
     assert [m.step for m in client.get_metric_history(run.info.run_id, "perf/sps")] == [128, 256]
     assert run.data.params["feat.kind"] == feat and run.data.params["scale.num_envs"] == "8"
