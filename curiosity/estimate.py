@@ -2,10 +2,13 @@
 
 A dry run prices each job from throughput measured here, in this order:
   1. finished runs of the same settings in the store (same env family, feat, agent, precision, env
-     and step counts, epochs, minibatches), on the same kind of hardware (their `hardware` tag);
-  2. else benchmarks/RESULTS.md: the newest row of the same family, feat and precision, its part
-     timings scaled to the job's epochs (env, policy and reward time per step stay, optimisation time
-     grows with the epochs); the random agent at the row's env-only speed.
+     and step counts, epochs, minibatches), on the same kind of hardware (their `hardware` tag) and,
+     on CPU, with the same allocator as this process (their `malloc` tag: with `CURIOSITY_MALLOC=retain`
+     the optimisation epochs run 1.1-1.4x faster);
+  2. else benchmarks/RESULTS.md: the newest row of the same family, feat and precision (on CPU, of
+     the same allocator if there is one, else saying which it used), its part timings scaled to the
+     job's epochs (env, policy and reward time per step stay, optimisation time grows with the
+     epochs); the random agent at the row's env-only speed.
 Every estimate says which it used. CPU speeds are turned into core-hours with the cores they were
 measured on, then into hours on this machine's cores (assuming speed grows with cores, which
 parallel jobs sharing the machine make roughly true).
@@ -21,14 +24,18 @@ from pathlib import Path
 
 from mlflow import MlflowClient
 
+import curiosity
 from curiosity.config import Config, PolicyKind
-from curiosity.schema import ALWAYS_LOGGED, CORES_TAG, HARDWARE_TAG, RUN_KEY_TAG
+from curiosity.schema import ALWAYS_LOGGED, CORES_TAG, HARDWARE_TAG, MALLOC_TAG, RUN_KEY_TAG
 from curiosity.tracking import sqlite_path
 
 RESULTS = Path(__file__).resolve().parent.parent / "benchmarks" / "RESULTS.md"
 # The params of a run that set its speed (as logged by the trainer: flattened config keys).
 SPEED_PARAMS = ("precision", "scale.num_envs", "scale.num_steps", "agent.update_epochs", "agent.num_minibatches")
 STORE_RUNS = 5  # newest matching runs read per setting: enough for a median, cheap for a 576-job grid
+# Runs and benchmark rows from before the `malloc` tag count as glibc's own heap: they are, but for
+# those of 2026-12-16/17, when the kept heap was the default.
+UNTAGGED_MALLOC = "system"
 
 
 @dataclass(frozen=True)
@@ -68,8 +75,8 @@ def job_cost(cfg: Config, uri: str, key: str, state: str) -> JobCost:
         steps = 0
     elif state == "resumable":
         steps = max(0, steps - done_steps(uri, cfg.tracking.experiment, key))
-    speed_key = settings(cfg)
-    cpu = store_speed(uri, cfg.tracking.experiment, speed_key, gpu=False) or table_speed(speed_key, gpu=False)
+    speed_key, malloc = settings(cfg), curiosity.MALLOC
+    cpu = store_speed(uri, cfg.tracking.experiment, speed_key, False, malloc) or table_speed(speed_key, False, malloc)
     gpu = store_speed(uri, cfg.tracking.experiment, speed_key, gpu=True) or table_speed(speed_key, gpu=True)
     return JobCost(steps, cpu, gpu)
 
@@ -83,8 +90,9 @@ def done_steps(uri: str, experiment: str, key: str) -> int:
 
 
 @functools.lru_cache(maxsize=256)
-def store_speed(uri: str, experiment: str, key: tuple, gpu: bool) -> Speed | None:
-    """Median training speed of the newest finished runs of these settings on CPU (or on a GPU)."""
+def store_speed(uri: str, experiment: str, key: tuple, gpu: bool, malloc: str = "system") -> Speed | None:
+    """Median training speed of the newest finished runs of these settings on CPU (with this allocator),
+    or on a GPU (where the host's allocator hardly matters)."""
     db = sqlite_path(uri)
     if db is not None and not db.exists():
         return None  # a dry run creates nothing, not even an empty store
@@ -97,6 +105,8 @@ def store_speed(uri: str, experiment: str, key: tuple, gpu: bool) -> Speed | Non
              f"and tags.agent = '{agent}' and tags.{HARDWARE_TAG} {'!=' if gpu else '='} 'cpu'")  # fmt: skip
     found = client.search_runs([exp.experiment_id], query, order_by=["attributes.start_time DESC"], max_results=200)
     same = [r for r in found if tuple(r.data.params.get(p) for p in SPEED_PARAMS) == tuple(values)]
+    if not gpu:
+        same = [r for r in same if r.data.tags.get(MALLOC_TAG, UNTAGGED_MALLOC) == malloc]
     same = [r for r in same if r.data.tags.get(CORES_TAG) == same[0].data.tags.get(CORES_TAG)][:STORE_RUNS]
     speeds = []
     for run in same:
@@ -110,12 +120,13 @@ def store_speed(uri: str, experiment: str, key: tuple, gpu: bool) -> Speed | Non
     cores = 0 if gpu else int(same[0].data.tags.get(CORES_TAG) or 0)
     hardware = same[0].data.tags[HARDWARE_TAG]
     what = f"{_count(len(speeds), 'finished run')} of these settings in the store ({hardware}"
-    return Speed(statistics.median(speeds), cores, what + (f", {_count(cores, 'core')})" if cores else ")"))
+    what += f", {_count(cores, 'core')}, malloc {malloc})" if cores else ")"
+    return Speed(statistics.median(speeds), cores, what)
 
 
 _SECTION = re.compile(
     r"^## (?P<when>[\d-]+ [\d:]+): (?P<label>[^,]+), (?P<envs>\d+) envs x (?P<steps>\d+) steps, "
-    r"(?P<epochs>\d+) epochs x (?P<mbs>\d+) minibatches, .*device (?P<device>\w+)"
+    r"(?P<epochs>\d+) epochs x (?P<mbs>\d+) minibatches, .*device (?P<device>\w+)(?:.*, malloc (?P<malloc>\w+))?"
 )
 BENCHMARK_COLUMNS = ("feat", "precision", "end-to-end SPS", "env", "policy", "reward", "optimisation", "env-only SPS")
 _MACHINE = re.compile(r"^Machine: .*, (?P<cores>\d+) cores .*GPU: (?P<gpu>[^,]+),")
@@ -130,6 +141,8 @@ def benchmark_rows(path: Path = RESULTS) -> list[dict]:
         if line.startswith("## "):  # a section of the benchmark's own, or prose (its tables are not rows)
             match = _SECTION.match(line)
             section, header = (dict(match.groupdict()) if match else None), None
+            if section:
+                section["malloc"] = section["malloc"] or UNTAGGED_MALLOC
         elif section and (match := _MACHINE.match(line)):
             section |= match.groupdict()
         elif section and line.startswith("|") and not line.startswith("|---"):
@@ -154,7 +167,7 @@ def _seconds(cell: str) -> float:
 
 
 @functools.lru_cache(maxsize=256)
-def table_speed(key: tuple, gpu: bool, path: Path = RESULTS) -> Speed | None:
+def table_speed(key: tuple, gpu: bool, malloc: str = "system", path: Path = RESULTS) -> Speed | None:
     family, feat, agent, precision, envs, steps, epochs, _ = key
     rows = [r for r in benchmark_rows(path) if (r["device"] != "cpu") == gpu and "gpu" in r]
     if feat == "none":  # the random agent steps its envs and nothing else
@@ -170,6 +183,8 @@ def table_speed(key: tuple, gpu: bool, path: Path = RESULTS) -> Speed | None:
     candidates = [r for r in same_feat if family_of(r["label"]) == family] or same_feat
     if not candidates:
         return None
+    if not gpu:  # rows of this process's allocator, where the table has such rows
+        candidates = [r for r in candidates if r["malloc"] == malloc] or candidates
     exact = [r for r in candidates if (r["envs"], r["steps"], r["epochs"]) == (envs, steps, epochs)]
     row = (exact or candidates)[-1]
     batch = int(row["envs"]) * int(row["steps"])
@@ -183,6 +198,8 @@ def table_speed(key: tuple, gpu: bool, path: Path = RESULTS) -> Speed | None:
         notes.append(f"no {family} row: a {row['label']} one")
     if scale != 1:
         notes.append(f"scaled from {row['epochs']} to {epochs} epochs")
+    if not gpu and row["malloc"] != malloc:
+        notes.append(f"measured with malloc {row['malloc']}, not {malloc}")
     return Speed(sps, 0 if gpu else int(row["cores"]), _describe(row, "; ".join(notes)))
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -29,9 +30,34 @@ def compose_cfg():
     GlobalHydra.instance().clear()
 
 
+@pytest.fixture(scope="session")
+def new_store_file(tmp_path_factory) -> Path:
+    """A SQLite file that MLflow has just initialised (its tables and migrations, the Default experiment)."""
+    from mlflow import MlflowClient
+
+    path = tmp_path_factory.mktemp("new-store") / "mlflow.db"
+    MlflowClient(f"sqlite:///{path}").search_experiments()
+    return path
+
+
 @pytest.fixture
-def store(tmp_path, monkeypatch):
-    """A fresh SQLite MLflow store; MLFLOW_TRACKING_URI points at it for this test and its subprocesses."""
+def store(tmp_path, monkeypatch, new_store_file):
+    """A new SQLite MLflow store; MLFLOW_TRACKING_URI points at it for this test and its subprocesses.
+
+    A copy of one MLflow initialised once per session: initialising a file (its migrations) takes 2-4 s,
+    in every test. Tests of what happens to a file that does not exist yet take `empty_store`.
+    """
+    shutil.copyfile(new_store_file, tmp_path / "mlflow.db")
+    return _tracking_uri(tmp_path, monkeypatch)
+
+
+@pytest.fixture
+def empty_store(tmp_path, monkeypatch):
+    """The URI of a SQLite MLflow store whose file does not exist yet, in MLFLOW_TRACKING_URI."""
+    return _tracking_uri(tmp_path, monkeypatch)
+
+
+def _tracking_uri(tmp_path, monkeypatch) -> str:
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
     return uri

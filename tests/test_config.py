@@ -155,7 +155,7 @@ def test_a_new_key_at_its_default_keeps_every_run_key(compose_cfg):
     assert run_key(dataclasses.replace(cfg, seed=1)) != run_key(cfg)
 
 
-def test_cli_reports_config_errors_cleanly(tmp_path, store):
+def test_cli_reports_config_errors_cleanly(tmp_path, empty_store):
     out = cli(["scale=smoke", "env.game=Breakot"], cwd=tmp_path, timeout=120)
     assert out.returncode == 2
     assert "unknown Atari game env.game='Breakot'" in out.stderr + out.stdout

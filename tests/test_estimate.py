@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 from mlflow import MlflowClient
 
+import curiosity
 from curiosity.estimate import JobCost, Speed, benchmark_rows, grid_cost, job_cost, settings, table_speed
 from curiosity.validation import validate
 from tests.conftest import cli
@@ -36,6 +37,15 @@ Machine: Some CPU, 16 cores (AMX-BF16: False), GPU: NVIDIA H100 80GB HBM3, torch
 | feat | precision | end-to-end SPS | env | policy | reward | optimisation | env-only SPS |
 |---|---|---|---|---|---|---|---|
 | rf | fp32 | 5000 | 2.00 s | 0.50 s | 0.20 s | 0.50 s | 8000 |
+
+## 2026-01-03 10:00: Breakout, 128 envs x 128 steps, 3 epochs x 8 minibatches, 2 threads, device cpu, malloc retain
+
+Machine: Some CPU, 2 cores (AMX-BF16: True), GPU: none, torch 2.13.0+cpu, Python 3.11.7.
+
+| feat | precision | end-to-end SPS | env | policy | reward | optimisation | env-only SPS |
+|---|---|---|---|---|---|---|---|
+| rf | fp32 | 500 | 10.00 s | 2.00 s | 4.00 s | 16.00 s | 1500 |
+| rf | bf16 | 700 | 10.00 s | 2.00 s | 4.00 s | 8.00 s | 2100 |
 """
 
 
@@ -48,9 +58,10 @@ def results(tmp_path):
 
 def test_the_benchmark_tables_are_read_with_their_settings(results):
     rows = benchmark_rows(results)
-    assert [(r["feat"], r["device"], r["envs"], r["cores"], r["gpu"]) for r in rows] == [
-        ("rf", "cpu", "128", "2", "none"), ("idf", "cpu", "128", "2", "none"),
-        ("rf", "cuda", "128", "16", "NVIDIA H100 80GB HBM3"),
+    assert [(r["feat"], r["device"], r["envs"], r["cores"], r["gpu"], r["malloc"]) for r in rows] == [
+        ("rf", "cpu", "128", "2", "none", "system"), ("idf", "cpu", "128", "2", "none", "system"),
+        ("rf", "cuda", "128", "16", "NVIDIA H100 80GB HBM3", "system"), ("rf", "cpu", "128", "2", "none", "retain"),
+        ("rf", "cpu", "128", "2", "none", "retain"),
     ]  # fmt: skip
     assert rows[0]["env"] == "10.00 s" and rows[0]["label"] == "Breakout" and rows[0]["end-to-end SPS"] == "400"
 
@@ -68,9 +79,19 @@ def test_a_table_row_is_scaled_to_the_jobs_epochs(results):
     assert table_speed(("atari", "idf", "curiosity", "fp32", "128", "128", "3", "8"), gpu=True, path=results) is None
     assert table_speed(("atari", "vae", "curiosity", "fp32", "128", "128", "3", "8"), gpu=False, path=results) is None
     random = table_speed(("atari", "none", "random", "fp32", "128", "128", "3", "8"), gpu=False, path=results)
-    assert random.sps == pytest.approx(1800)  # the median of its section's env-only speeds (1600, 2000)
+    # The median of the newest section's env-only speeds (1500, 2100): stepping envs needs no allocator's rows.
+    assert random.sps == pytest.approx(1800) and "2026-01-03" in random.source
     other = table_speed(("maze", "rf", "curiosity", "fp32", "128", "128", "3", "8"), gpu=False, path=results)
     assert "no maze row: a Breakout one" in other.source
+
+
+def test_a_table_row_of_this_processs_allocator_is_preferred(results):
+    key = ("atari", "rf", "curiosity", "fp32", "128", "128", "3", "8")
+    kept = table_speed(key, False, "retain", path=results)  # the newer row, measured with the kept heap
+    assert kept.sps == pytest.approx(500) and "2026-01-03" in kept.source and "malloc" not in kept.source
+    assert table_speed(key, False, "system", path=results).sps == pytest.approx(400)
+    idf = table_speed(("atari", "idf") + key[2:], False, "retain", path=results)  # no retain row: says so
+    assert idf.sps == pytest.approx(200) and idf.source.endswith("measured with malloc system, not retain")
 
 
 def test_grid_cost_counts_core_hours_and_gpu_hours():
@@ -87,11 +108,12 @@ def test_grid_cost_counts_core_hours_and_gpu_hours():
     assert grid_cost([JobCost(0, None, None)], cores=2) == ["estimate: 1 job, 1 finished, 0 to train: 0 agent steps"]
 
 
-def _run(client, experiment_id, cfg, sps, status="FINISHED", hardware="cpu", key=None, cores="2", **params):
+def _run(client, experiment_id, cfg, sps, status="FINISHED", hardware="cpu", key=None, cores="2", malloc=None,
+         **params):  # fmt: skip
     """A run as the trainer records one, written through MLflow's public client."""
     family, feat, agent, *values = settings(cfg)
     tags = {"env_family": family, "feat": feat, "agent": agent, "cores": cores}
-    tags |= {"hardware": hardware} if hardware else {}
+    tags |= ({"hardware": hardware} if hardware else {}) | ({"malloc": malloc} if malloc else {})
     run = client.create_run(experiment_id, tags=tags | ({"run_key": key} if key else {}))
     logged = dict(zip(("precision", "scale.num_envs", "scale.num_steps", "agent.update_epochs",
                        "agent.num_minibatches"), values, strict=True)) | params  # fmt: skip
@@ -102,14 +124,16 @@ def _run(client, experiment_id, cfg, sps, status="FINISHED", hardware="cpu", key
     client.set_terminated(run.info.run_id, status)
 
 
-def test_finished_runs_of_the_same_settings_price_a_job(tmp_path, compose_cfg):
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+def test_finished_runs_of_the_same_settings_price_a_job(store, compose_cfg, monkeypatch):
+    monkeypatch.setattr(curiosity, "MALLOC", "system")  # glibc's heap, whatever CURIOSITY_MALLOC says here
+    uri = store
     cfg = validate(compose_cfg(["scale=laptop", "feat=rf", f"tracking.uri={uri}"]))
     client = MlflowClient(uri)
     exp = client.create_experiment("curiosity")
     _run(client, exp, cfg, [9999, 10], cores="1")  # an older run on another core count: the newest's count wins
     _run(client, exp, cfg, [9999, 100, 300])  # 150 (harmonic mean): the first update (set-up) is left out
-    _run(client, exp, cfg, [9999, 300])
+    _run(client, exp, cfg, [9999, 300], malloc="system")  # from before the tag, or with it: the same heap
+    _run(client, exp, cfg, [9999, 9000], malloc="retain")  # another allocator than this process's
     _run(client, exp, cfg, [9999, 1], **{"scale.num_envs": "999"})  # other settings
     _run(client, exp, cfg, [9999, 1], status="FAILED")
     _run(client, exp, cfg, [9999, 5000], hardware="NVIDIA H100 80GB HBM3")
@@ -118,15 +142,17 @@ def test_finished_runs_of_the_same_settings_price_a_job(tmp_path, compose_cfg):
     cost = job_cost(cfg, uri, "abc", "resumable")
     assert cost.steps == cfg.scale.total_steps - 3 * 4096
     assert cost.cpu.sps == pytest.approx(225) and cost.cpu.cores == 2  # the median of 150 and 300
-    assert cost.cpu.source == "2 finished runs of these settings in the store (cpu, 2 cores)"
+    assert cost.cpu.source == "2 finished runs of these settings in the store (cpu, 2 cores, malloc system)"
     assert cost.gpu.sps == pytest.approx(5000) and "NVIDIA H100" in cost.gpu.source
     assert job_cost(cfg, uri, "abc", "finished").steps == 0
+    monkeypatch.setattr(curiosity, "MALLOC", "retain")  # a process with the kept heap: its own run prices it
+    assert job_cost(cfg, uri, "abc", "new").cpu.sps == pytest.approx(9000)
     # Another feat has no finished runs here: the benchmark's table prices it.
     idf = validate(compose_cfg(["scale=laptop", "feat=idf", f"tracking.uri={uri}"]))
     assert job_cost(idf, uri, "x", "new").cpu.source.startswith("benchmarks/RESULTS.md")
 
 
-def test_a_single_dry_run_prints_its_cost_and_creates_nothing(tmp_path, store):
+def test_a_single_dry_run_prints_its_cost_and_creates_nothing(tmp_path, empty_store):
     out = cli(["dry_run=true", "scale=smoke"], cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-3000:]
     lines = out.stdout.splitlines()

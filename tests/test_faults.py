@@ -10,6 +10,7 @@ import json
 import logging
 import os
 import re
+import shutil
 import signal
 import socket
 import subprocess
@@ -309,7 +310,7 @@ def test_a_live_lease_is_respected_and_a_dead_one_is_not(store):
         lease.check_free({LEASE_TAG: f"{here}:{os.getppid()}:abcd1234", LEASE_EXPIRES_TAG: future})
 
 
-def test_two_launches_of_one_sweep_share_its_parent_run_and_not_an_output_directory(tmp_path, store):
+def test_two_launches_of_one_sweep_share_its_parent_run_and_not_an_output_directory(tmp_path, empty_store):
     cmd = [sys.executable, str(ROOT / "run.py"), "-m", "scale=smoke", "scale.total_steps=128", "progress=false"]
     env = {**os.environ, "HYDRA_FULL_ERROR": "0"}
     procs = [subprocess.Popen(cmd, cwd=tmp_path, env=env, text=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
@@ -319,7 +320,7 @@ def test_two_launches_of_one_sweep_share_its_parent_run_and_not_an_output_direct
     sweep_dirs = sorted((tmp_path / "multirun").glob("*/*"))
     assert len(sweep_dirs) == 2  # Hydra's default names (to the second) would have given both the same one
     parents = {(d / "mlflow_parent_run_id").read_text() for d in sweep_dirs}
-    client = MlflowClient(store)
+    client = MlflowClient(empty_store)
     exp = client.get_experiment_by_name("curiosity").experiment_id
     [parent] = client.search_runs([exp], "tags.is_sweep = 'true'")  # the other launch's parent was deleted
     assert parents == {parent.info.run_id}
@@ -385,8 +386,9 @@ def test_on_a_tracking_server_secrets_never_leak_and_one_trainer_holds_a_run(tmp
 
 
 @pytest.fixture
-def outage(tmp_path, monkeypatch):
+def outage(tmp_path, monkeypatch, new_store_file):
     """A restartable `mlflow server` (same port, same store) and the args of a 16-update smoke run on it."""
+    shutil.copyfile(new_store_file, tmp_path / "server.db")  # the server need not migrate a new file first
     monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
     # MLflow's own retries would take minutes against a dead server; the outage handling starts after them.
     monkeypatch.setenv("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")

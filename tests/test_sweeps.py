@@ -89,7 +89,7 @@ def runs_of(uri, experiment="curiosity"):
 
 
 @pytest.mark.slow
-def test_design_card_grid_dry_runs_to_192_jobs(tmp_path, store):
+def test_design_card_grid_dry_runs_to_192_jobs(tmp_path, empty_store):
     start = time.time()
     out = cli(["-m", "feat=rf,idf,vae,pixels", "env=atari48", "dry_run=true"], cwd=tmp_path, timeout=600)
     assert out.returncode == 0, out.stderr[-3000:]
@@ -116,7 +116,7 @@ SWEEP = ["-m", "scale=smoke", "env.game=Pong,Breakout", "feat=rf,idf", "progress
 
 
 @pytest.mark.slow
-def test_parallel_sweep_then_rerun_creates_nothing(tmp_path, store):
+def test_parallel_sweep_then_rerun_creates_nothing(tmp_path, empty_store):
     start = time.time()
     out = cli(SWEEP, cwd=tmp_path)
     elapsed = time.time() - start
@@ -124,7 +124,7 @@ def test_parallel_sweep_then_rerun_creates_nothing(tmp_path, store):
     text = out.stdout + out.stderr
     assert "database is locked" not in text and "OperationalError" not in text
     assert "sweep: 4 jobs: 4 finished" in out.stdout
-    client, [parent], children = runs_of(store)
+    client, [parent], children = runs_of(empty_store)
     assert len(children) == 4 and all(r.info.status == "FINISHED" for r in children)
     assert {r.data.tags["mlflow.parentRunId"] for r in children} == {parent.info.run_id}
     assert {(r.data.tags["env"], r.data.tags["feat"]) for r in children} == set(
@@ -142,7 +142,7 @@ def test_parallel_sweep_then_rerun_creates_nothing(tmp_path, store):
     again = cli(SWEEP, cwd=tmp_path)
     assert again.returncode == 0, again.stderr[-3000:]
     assert "sweep: 4 jobs: 4 already finished" in again.stdout
-    _, parents, children_after = runs_of(store)
+    _, parents, children_after = runs_of(empty_store)
     assert len(parents) == 1 and len(children_after) == 4
 
     # The grid with a second seed, previewed: each feat's two finished runs (Pong, Breakout) price its new ones.
