@@ -1,12 +1,15 @@
-"""Shared fixtures: composing the real conf/, throw-away MLflow stores, running the CLI."""
+"""Shared fixtures: composing the real conf/, throw-away MLflow stores, running the CLI, the suite's budget."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -16,18 +19,32 @@ from hydra.core.global_hydra import GlobalHydra
 ROOT = Path(__file__).resolve().parent.parent
 CONF = ROOT / "conf"
 
+# The whole suite's budget on 2 cores (README, "Tests"), and the inner loop's (`pytest -m "not slow"`).
+SUITE_BUDGET_S = 12 * 60
+FAST_BUDGET_S = 2 * 60
+
+# For tests of plumbing (checkpoints, resume, signals, outages, launchers), not of learning: one PPO
+# epoch of two minibatches an update instead of scale=smoke's 3 x 8, a third of an update's time.
+PLUMBING = ["agent.update_epochs=1", "agent.num_minibatches=2"]
+
+
+def compose_config(overrides=(), sweep: str | None = None):
+    """The composed DictConfig of these overrides, exactly as run.py would see it; with `sweep`, one job
+    of sweeps/<sweep>.yaml (its sweeper's params given as overrides), as `run.py -cd sweeps -cn <sweep>` runs it."""
+    GlobalHydra.instance().clear()
+    config_dir, name = (ROOT / "sweeps", sweep) if sweep else (CONF, "config")
+    search = [f"hydra.searchpath=[file://{CONF}]"] if sweep else []
+    try:
+        with initialize_config_dir(config_dir=str(config_dir), version_base="1.3"):
+            return compose(config_name=name, overrides=[*search, *overrides])
+    finally:
+        GlobalHydra.instance().clear()
+
 
 @pytest.fixture
 def compose_cfg():
     """compose_cfg(overrides) -> the composed DictConfig, exactly as run.py would see it."""
-
-    def _compose(overrides=()):
-        GlobalHydra.instance().clear()
-        with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-            return compose(config_name="config", overrides=list(overrides))
-
-    yield _compose
-    GlobalHydra.instance().clear()
+    return compose_config
 
 
 @pytest.fixture(scope="session")
@@ -40,27 +57,33 @@ def new_store_file(tmp_path_factory) -> Path:
     return path
 
 
+def copy_of_new_store(new_store_file: Path, folder: Path) -> str:
+    """The URI of a copy of the initialised store in `folder`: migrating a new file takes seconds, a copy none."""
+    shutil.copyfile(new_store_file, folder / "mlflow.db")
+    return f"sqlite:///{folder / 'mlflow.db'}"
+
+
 @pytest.fixture
 def store(tmp_path, monkeypatch, new_store_file):
     """A new SQLite MLflow store; MLFLOW_TRACKING_URI points at it for this test and its subprocesses.
 
-    A copy of one MLflow initialised once per session: initialising a file (its migrations) takes 2-4 s,
-    in every test. Tests of what happens to a file that does not exist yet take `empty_store`.
+    A copy of one MLflow initialised once per session. Tests of what happens to a file that does not
+    exist yet take `empty_store`.
     """
-    shutil.copyfile(new_store_file, tmp_path / "mlflow.db")
-    return _tracking_uri(tmp_path, monkeypatch)
+    uri = copy_of_new_store(new_store_file, tmp_path)
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    return uri
 
 
 @pytest.fixture
 def empty_store(tmp_path, monkeypatch):
     """The URI of a SQLite MLflow store whose file does not exist yet, in MLFLOW_TRACKING_URI."""
-    return _tracking_uri(tmp_path, monkeypatch)
-
-
-def _tracking_uri(tmp_path, monkeypatch) -> str:
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
     return uri
+
+
+_background: list[subprocess.Popen] = []
 
 
 def cli(args, cwd, timeout=300, env=None, **popen):
@@ -70,14 +93,84 @@ def cli(args, cwd, timeout=300, env=None, **popen):
     cmd = [sys.executable, str(ROOT / "run.py"), *args, f"hydra.run.dir={cwd}/outputs/${{now:%H-%M-%S-%f}}"]
     if popen.pop("background", False):
         # Its own process group, so a test can kill it with every worker it started.
-        return subprocess.Popen(
+        proc = subprocess.Popen(
             cmd, cwd=cwd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
         )
+        _background.append(proc)
+        return proc
     return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
 
 
-def run_sweep(name, *overrides, cwd):
+@pytest.fixture(autouse=True)
+def _no_process_outlives_its_test():
+    """A background run that a failing (or timed-out) test left behind is killed with its process group."""
+    yield
+    while _background:
+        proc = _background.pop()
+        if proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=30)
+
+
+def run_sweep(name, *overrides, cwd, env=None):
     """Run the sweep file sweeps/<name>.yaml with these overrides; returns the sweep's name in MLflow."""
-    out = cli(["-cd", str(ROOT / "sweeps"), "-cn", name, *overrides], cwd=cwd, timeout=900)
+    out = cli(["-cd", str(ROOT / "sweeps"), "-cn", name, *overrides], cwd=cwd, timeout=900, env=env)
     assert out.returncode == 0, out.stderr[-3000:]
     return re.search(r"sweep (\S+): MLflow parent run", out.stderr + out.stdout).group(1)
+
+
+# -- scheduling and the suite's budget -------------------------------------------------------------------
+
+# OpenMP threads that wait for work sleep at once instead of spinning: the suite runs several torch
+# processes per core (a worker's trainer beside its env workers or a server), where a spinning thread
+# only takes the core from the one with work. Set before torch loads libgomp; subprocesses inherit it.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+# Python's own default: the suite's some 200 subprocesses compile the package once, not once each.
+os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+
+
+def pytest_configure(config):
+    """Each xdist worker, and every process its tests start, on its own share of the cores.
+
+    Two workers on two cores would otherwise each start trainers that take every core (threads=0),
+    four threads on two cores. Pinned, a worker's runs see one core, as a one-core SLURM job does.
+    """
+    worker = getattr(config, "workerinput", None)
+    if worker is None or not hasattr(os, "sched_setaffinity"):
+        return
+    cores, count = sorted(os.sched_getaffinity(0)), int(worker["workercount"])
+    index, share = int(worker["workerid"].removeprefix("gw")), len(cores) // count
+    if share >= 1:
+        os.sched_setaffinity(0, cores[index * share : (index + 1) * share])
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """The modules that are one xdist group (a store trained once, services started once) go first.
+
+    Each is one worker's indivisible stretch of minutes; single tests fill the other worker meanwhile,
+    so neither waits alone at the end. A module's tests stay together and in their order, so its
+    module fixtures set up once in a serial run too.
+    """
+    grouped = {item.module for item in items if item.get_closest_marker("xdist_group")}
+    items.sort(key=lambda item: item.module not in grouped)  # stable: the rest keep their order
+
+
+def pytest_sessionstart(session):
+    session.config._curiosity_started = time.time()
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    """The total against the budget, under the 20 slowest tests (--durations=20 in pyproject.toml)."""
+    if hasattr(config, "workerinput") or not hasattr(config, "_curiosity_started"):
+        return
+    elapsed = time.time() - config._curiosity_started
+    ran = sum(len(terminalreporter.stats.get(k, [])) for k in ("passed", "failed", "error", "skipped"))
+    fast = "not slow" in (config.getoption("markexpr") or "")
+    budget, tier = (FAST_BUDGET_S, "the fast tier") if fast else (SUITE_BUDGET_S, "the whole suite")
+    verdict = "within" if elapsed <= budget else "OVER"
+    terminalreporter.write_sep("=", "suite budget")
+    terminalreporter.write_line(
+        f"{ran} tests in {elapsed / 60:.1f} min with {config.getoption('numprocesses', None) or 1} worker(s): "
+        f"{verdict} {tier}'s budget of {budget / 60:.0f} min on 2 cores"
+    )

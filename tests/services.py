@@ -88,7 +88,9 @@ def mlflow_server(backend_uri: str, artifacts: Path, port: int | None = None):
     port = port or free_port()
     mlflow = Path(sys.executable).with_name("mlflow")
     cmd = [str(mlflow), "server", "--backend-store-uri", backend_uri, "--serve-artifacts"]
-    cmd += ["--artifacts-destination", str(artifacts), "--host", "127.0.0.1", "--port", str(port), "--workers", "2"]
+    # One uvicorn worker: it serves concurrent requests (the trainer's heartbeat beside its logging, two
+    # trainers racing) in its thread pool, and each further worker is one more whole MLflow import.
+    cmd += ["--artifacts-destination", str(artifacts), "--host", "127.0.0.1", "--port", str(port), "--workers", "1"]
     log = open(artifacts.parent / "mlflow-server.log", "a")
     # MLflow 3's server also starts four huey job consumers, each a whole MLflow import (270 MB), for
     # server-side jobs these tests never submit: on two cores they slowed every start and restart.

@@ -7,8 +7,6 @@ import os
 import numpy as np
 import pandas as pd
 import pytest
-from hydra import compose, initialize_config_dir
-from hydra.core.global_hydra import GlobalHydra
 from mlflow import MlflowClient
 from omegaconf import OmegaConf
 
@@ -21,7 +19,9 @@ from curiosity.schema import run_key
 from curiosity.sweep import SweepCallback
 from curiosity.tracking import PARENT_RUN_ENV, Tracker
 from curiosity.validation import validate
-from tests.conftest import CONF, cli
+from tests.conftest import PLUMBING, cli, compose_config
+
+pytestmark = pytest.mark.xdist_group("analysis")  # study_store is built once, on one worker
 
 # -- the statistics, by hand -----------------------------------------------------------------------
 
@@ -141,16 +141,10 @@ def study_store(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("study")
     store = f"sqlite:///{tmp / 'mlflow.db'}"
 
-    def compose_cfg(overrides):
-        GlobalHydra.instance().clear()
-        with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-            return compose(config_name="config", overrides=list(overrides))
-
     params = {"env.game": "Pong,Breakout,Seaquest"}
     parent = make_parent(store, ["agent=curiosity,random,extrinsic,ext_int", "feat=rf,idf", "seed=0,1"], params, tmp)
     for (game, agent, feat, seed), values in CURVES.items():
-        log_run(compose_cfg, store, game, agent, feat, seed, values, parent)
-    GlobalHydra.instance().clear()
+        log_run(compose_config, store, game, agent, feat, seed, values, parent)
     return store, parent
 
 
@@ -346,8 +340,8 @@ def test_unknown_target_lists_what_exists(study_store, tmp_path):
 @pytest.mark.slow
 def test_cli_on_a_real_tiny_sweep(tmp_path, store):
     # Short episodes (cap 10 steps) so that smoke runs finish episodes and have returns.
-    grid = ["-m", "scale=smoke", "env.game=Pong,Breakout", "agent=curiosity,random", "feat=rf,idf",
-            "env.max_episode_steps=10", "hydra.launcher.n_jobs=2"]  # fmt: skip
+    grid = ["-m", "scale=smoke", *PLUMBING, "env.game=Pong,Breakout", "agent=curiosity,random", "feat=rf,idf",
+            "env.max_episode_steps=10", "hydra/launcher=basic"]  # fmt: skip
     out = cli(grid, cwd=tmp_path, timeout=600)
     assert out.returncode == 0, out.stderr[-3000:]
     client = MlflowClient(store)

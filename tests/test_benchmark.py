@@ -1,7 +1,6 @@
 """The throughput harness never rots (--quick), and bf16 stays numerically close to fp32."""
 
 import importlib.util
-import os
 import re
 import subprocess
 import sys
@@ -53,14 +52,16 @@ def test_unknown_env_is_refused_with_the_choices():
     assert out.returncode != 0 and "--env 'doom': choose one of atari, mario, pong2p, maze" in out.stderr
 
 
-GPU_CHECK = ROOT / "benchmarks" / "gpu_check.sh"
+GPU_CHECK = ROOT / "benchmarks" / "gpu_check.py"
 
 
 @pytest.mark.slow
 def test_gpu_check_quick_runs_on_cpu_and_writes_one_results_file(tmp_path):
+    # What `bash benchmarks/gpu_check.sh --quick` runs once install.sh (done: this suite runs in its venv) is through.
+    assert 'python benchmarks/gpu_check.py --out "$out" "$@"' in (ROOT / "benchmarks" / "gpu_check.sh").read_text()
     out_file = tmp_path / "gpu.md"
-    out = subprocess.run(["bash", str(GPU_CHECK), "--quick"], capture_output=True, text=True, timeout=900,
-                         env={**os.environ, "GPU_CHECK_OUT": str(out_file)})  # fmt: skip
+    out = subprocess.run([sys.executable, str(GPU_CHECK), "--out", str(out_file), "--quick"],
+                         capture_output=True, text=True, timeout=280)  # fmt: skip
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     text = out_file.read_text()
     assert "(--quick: CPU, tiny settings)" in text and "**PASS**" in text

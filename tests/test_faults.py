@@ -1,6 +1,6 @@
 """Faults a cluster produces, each injected for real: a NaN, a crashed env, a damaged checkpoint,
-SIGTERM and SIGINT, a second trainer, a tracking server that goes down, a password in the tracking
-URI, and input that cannot train."""
+SIGTERM and SIGINT, a second trainer, a tracking server that goes down, and input that cannot train.
+(A password in the tracking URI, two trainers on a server and a preempted SLURM job: test_cluster.py.)"""
 
 from __future__ import annotations
 
@@ -36,9 +36,9 @@ from curiosity.schema import (
 from curiosity.tracking import CheckpointError, Diverged, Lease, RunInProgress, load_checkpoint
 from curiosity.trainer import train
 from curiosity.validation import validate
-from tests.conftest import ROOT, cli
+from tests.conftest import PLUMBING, ROOT, cli
 from tests.fault_envs import FaultyAtariConfig
-from tests.services import free_port, mlflow_server, postgres, slurm_cluster, wait_for
+from tests.services import free_port, mlflow_server, wait_for
 
 pytestmark = pytest.mark.slow
 
@@ -81,7 +81,8 @@ def artifact_file(run, tag: str) -> Path:
 def test_a_nan_reward_stops_the_run_failed_at_that_update_with_the_last_good_checkpoint(faulty, store):
     # 8 envs x 16 steps an update: the reward turns NaN on each env's 41st step, inside update 3.
     cfg = faulty(
-        ["agent=ext_int", "scale.total_steps=768", "scale.obs_norm_steps=30", "checkpoint_minutes=60"], nan_after=40
+        ["agent=ext_int", *PLUMBING, "scale.total_steps=768", "scale.obs_norm_steps=30", "checkpoint_minutes=60"],
+        nan_after=40,
     )
     with pytest.raises(Diverged, match=r"diverged at update 3: int/reward_mean=nan|diverged at update 3: .*loss/"):
         train(cfg)
@@ -154,8 +155,8 @@ def crashed_run(faulty, tmp_path, checkpoint_minutes, seed=0):
     switch = tmp_path / f"crash-{seed}"
     switch.touch()
     # obs_norm_steps below crash_after: the observation statistics' env (stepped before the run exists) survives.
-    cfg = faulty(["scale.total_steps=640", "scale.obs_norm_steps=30", f"checkpoint_minutes={checkpoint_minutes}",
-                  f"seed={seed}"],
+    cfg = faulty([*PLUMBING, "scale.total_steps=640", "scale.obs_norm_steps=30",
+                  f"checkpoint_minutes={checkpoint_minutes}", f"seed={seed}"],
                  crash_after=40, crash_file=str(switch))  # fmt: skip
     with pytest.raises(RuntimeError, match="injected env crash"):
         train(cfg)
@@ -226,7 +227,14 @@ def test_no_usable_checkpoint_is_a_one_line_error_and_a_foreign_one_is_refused(f
 def test_a_signal_checkpoints_within_seconds_and_the_rerun_resumes(tmp_path, store, signum, code, reason):
     # No timed checkpoint within the test: the only one is what the signal makes the run write.
     # 12 updates; env workers, which get the signal too, as with a scheduler
-    args = ["scale=smoke", "scale.total_steps=1536", "checkpoint_minutes=60", "progress=false", "env_workers=2"]
+    args = [
+        "scale=smoke",
+        *PLUMBING,
+        "scale.total_steps=1536",
+        "checkpoint_minutes=60",
+        "progress=false",
+        "env_workers=2",
+    ]
     proc = cli(args, cwd=tmp_path, background=True)
     deadline = time.time() + 240
     while time.time() < deadline and proc.poll() is None:
@@ -250,43 +258,6 @@ def test_a_signal_checkpoints_within_seconds_and_the_rerun_resumes(tmp_path, sto
     assert f"resumed from update {saved}" in out.stdout + out.stderr
     client, after = only_run(store)
     assert after.info.status == "FINISHED" and STOP_REASON_TAG not in after.data.tags
-    assert steps_of(client, run.info.run_id) == [128 * k for k in range(1, 13)]
-
-
-def test_submitit_requeues_a_preempted_slurm_job_which_resumes_from_its_checkpoint(tmp_path, store):
-    sweep = tmp_path / "sweep"
-    args = ["-m", "scale=smoke", "scale.total_steps=1536", "checkpoint_minutes=60", "progress=false",
-            "hydra/launcher=submitit_slurm", "hydra.launcher.partition=test", "hydra.launcher.cpus_per_task=1",
-            "hydra.launcher.mem_gb=2", "hydra.launcher.timeout_min=60", f"hydra.sweep.dir={sweep}"]  # fmt: skip
-    with slurm_cluster() as env:
-        sweep_proc = subprocess.Popen([sys.executable, str(ROOT / "run.py"), *args], cwd=tmp_path, text=True,
-                                      env={**env, "MLFLOW_TRACKING_URI": store, "HYDRA_FULL_ERROR": "0"},
-                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT)  # fmt: skip
-
-        def job_log():
-            return "".join(p.read_text() for p in sweep.rglob("run.log"))
-
-        wait_for(lambda: "update 3 " in job_log(), 300, "the SLURM job's third update")
-        [job_id] = subprocess.run(["squeue", "-h", "-o", "%i"], env=env, capture_output=True, text=True).stdout.split()
-        for sig in ("SIGTERM", "USR2"):  # a preemption, as SLURM and submitit deliver it (submitit's Job._interrupt)
-            subprocess.run(["scancel", job_id, "--signal", sig], env=env, check=True)
-
-        def requeued():  # SLURM holds a requeued job for about two minutes; let it start now
-            state = subprocess.run(["squeue", "-h", "-j", job_id, "-o", "%T"], env=env, capture_output=True, text=True)
-            if state.stdout.strip() != "PENDING":
-                return False
-            subprocess.run(["scontrol", "update", f"JobId={job_id}", "StartTime=now"], env=env, check=True)
-            return True
-
-        wait_for(requeued, 60, "the requeued job")
-        output = sweep_proc.communicate(timeout=600)[0]
-    assert sweep_proc.returncode == 0, output[-3000:]
-    assert "sweep: 1 jobs: 1 finished" in output
-    saved = int(re.search(r"saved the checkpoint of update (\d+) before stopping", job_log()).group(1))
-    assert f"resumed from update {saved}" in job_log()  # the requeued job, same SLURM job id
-    client = MlflowClient(store)
-    [run] = client.search_runs([client.get_experiment_by_name("curiosity").experiment_id], "tags.run_key != ''")
-    assert run.info.status == "FINISHED" and STOP_REASON_TAG not in run.data.tags
     assert steps_of(client, run.info.run_id) == [128 * k for k in range(1, 13)]
 
 
@@ -329,59 +300,6 @@ def test_two_launches_of_one_sweep_share_its_parent_run_and_not_an_output_direct
     assert sorted(json.loads(o.read_text())["status"] for o in tmp_path.rglob("outcome.json"))[-1] == "finished"
 
 
-# -- the cluster set-up: a tracking server on PostgreSQL ------------------------------------------------
-
-
-def files_under(*roots: Path):
-    for root in roots:
-        for path in root.rglob("*"):
-            if path.is_file():
-                yield path
-
-
-def test_on_a_tracking_server_secrets_never_leak_and_one_trainer_holds_a_run(tmp_path, monkeypatch):
-    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
-    with postgres() as db, mlflow_server(db, tmp_path / "artifacts") as uri:
-        secret_uri = uri.replace("http://", "http://alice:s3cr3t-pw@")  # the server ignores the credentials
-        work = tmp_path / "work"
-        work.mkdir()
-        # 1. A one-cell sweep with a password in the URI: it shows up nowhere.
-        out = cli(["-m", "scale=smoke", "tracking=server", f"tracking.uri={secret_uri}", "progress=false"], cwd=work)
-        assert out.returncode == 0, out.stderr[-3000:]
-        client = MlflowClient(uri)
-        exp = client.get_experiment_by_name("curiosity").experiment_id
-        runs = client.search_runs([exp])
-        assert len(runs) == 2  # the sweep's parent and its one job
-        leaks = [
-            f"{r.info.run_id} {k}" for r in runs for k, v in {**r.data.params, **r.data.tags}.items() if "s3cr3t" in v
-        ]
-        child = next(r for r in runs if "run_key" in r.data.tags)
-        config = Path(client.download_artifacts(child.info.run_id, "config.yaml", str(tmp_path)))
-        leaks += [str(p) for p in [config, *files_under(work)] if b"s3cr3t" in p.read_bytes()]
-        leaks += [line for line in (out.stdout + out.stderr).splitlines() if "s3cr3t" in line]
-        assert not leaks, leaks
-        assert "alice:***@" in child.data.params["tracking.uri"]
-        assert list(work.rglob("outcome.json")) and list(work.rglob(".hydra/overrides.yaml"))
-
-        # 2. Two launches of one new run at once: one trains it, the other steps back; steps logged once.
-        args = ["scale=smoke", "scale.total_steps=768", "checkpoint_minutes=0", "progress=false", "seed=5",
-                "tracking=server", f"tracking.uri={uri}"]  # fmt: skip
-        env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true", "HYDRA_FULL_ERROR": "0"}
-        cmd = [sys.executable, str(ROOT / "run.py"), *args]
-        procs = [subprocess.Popen([*cmd, f"hydra.run.dir={work}/two/{i}"], cwd=work, env=env, text=True,
-                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE) for i in range(2)]  # fmt: skip
-        results = [(p.wait(timeout=400), p.stdout.read() + p.stderr.read()) for p in procs]
-        codes = sorted(code for code, _ in results)
-        assert codes == [0, 2], results
-        loser = next(err for code, err in results if code == 2)
-        assert re.search(r"being trained by|created at the same moment|was taken by", loser), loser[-2000:]
-        [run] = client.search_runs([exp], "tags.seed = '5'")
-        assert run.info.status == "FINISHED"
-        assert steps_of(client, run.info.run_id) == [128 * k for k in range(1, 7)]
-        # Old checkpoints are deleted through the server as on SQLite: the newest and the previous stay.
-        assert len(client.list_artifacts(run.info.run_id, "checkpoints")) == 2
-
-
 # -- a tracking outage: the server is killed mid-run -----------------------------------------------
 
 
@@ -394,8 +312,9 @@ def outage(tmp_path, monkeypatch, new_store_file):
     monkeypatch.setenv("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")
     monkeypatch.setenv("MLFLOW_HTTP_REQUEST_TIMEOUT", "10")
     port, backend, artifacts = free_port(), f"sqlite:///{tmp_path / 'server.db'}", tmp_path / "artifacts"
-    args = ["scale=smoke", "scale.total_steps=2048", "checkpoint_minutes=0", "progress=false", "tracking=server",
-            f"tracking.uri=http://127.0.0.1:{port}", f"tracking.spool_dir={tmp_path / 'spool'}"]  # fmt: skip
+    args = ["scale=smoke", *PLUMBING, "scale.total_steps=2048", "checkpoint_minutes=0", "progress=false",
+            "tracking=server", f"tracking.uri=http://127.0.0.1:{port}",
+            f"tracking.spool_dir={tmp_path / 'spool'}"]  # fmt: skip
 
     def server():
         return mlflow_server(backend, artifacts, port)

@@ -1,19 +1,19 @@
 """Juggling and the Ant on PyBullet: physics, bounce counting, action mappings, the follow camera, runs."""
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 from mlflow import MlflowClient
 
+from analysis.__main__ import main as analysis_main
 from analysis.load import load_study
 from curiosity.config import AntConfig, ConfigError, JugglingConfig, paper_envs
 from curiosity.envs import action_heads, ant, juggling
 from curiosity.envs.juggling_world import BALL_RADIUS, HALF_LENGTH, HALF_WIDTH, JugglingTable
 from curiosity.envs.wrappers import BinnedActions, BinnedHeads
+from curiosity.schema import run_key
+from curiosity.trainer import train
 from curiosity.validation import validate
-from tests.conftest import ROOT, cli, run_sweep
+from tests.conftest import ROOT, cli, compose_config, run_sweep
 
 STILL = np.zeros(2)
 
@@ -184,11 +184,11 @@ SHORT = ["scale=smoke", "env.max_episode_steps=10", "progress=false"]
 
 
 @pytest.mark.slow
-def test_the_issues_commands_finish_into_mlflow_with_metrics_and_a_video(tmp_path, store):
-    video = ["video.enabled=true", "video.max_steps=30"]
+def test_juggling_and_ant_runs_finish_into_mlflow_with_their_metrics_and_a_video(compose_cfg, store):
+    # The issue's commands, trained in this process (the CLI and the launcher: the sweeps below, test_train.py).
+    video = ["video.enabled=true", "video.max_steps=30", "threads=1"]
     for args in (["env=juggling", "feat=rf"], ["env=ant", "feat=idf"]):  # idf: the inverse head over 8 heads
-        out = cli([*args, *SHORT, *video], cwd=tmp_path)
-        assert out.returncode == 0, out.stderr[-3000:]
+        assert train(validate(compose_cfg([*args, *SHORT, *video]))) == "finished"
     client = MlflowClient(store)
     experiment = client.get_experiment_by_name("curiosity").experiment_id
     runs = {r.data.tags["env"]: r for r in client.search_runs([experiment])}
@@ -203,7 +203,7 @@ def test_the_issues_commands_finish_into_mlflow_with_metrics_and_a_video(tmp_pat
 
 
 def dry_run_lines(name, *overrides, cwd):
-    out = cli(["-cd", str(ROOT / "sweeps"), "-cn", name, "dry_run=true", *overrides], cwd=cwd)
+    out = cli(["-cd", str(ROOT / "sweeps"), "-cn", name, "dry_run=true", "hydra/launcher=basic", *overrides], cwd=cwd)
     assert out.returncode == 0, out.stderr[-3000:]
     return out.stdout, {line.split()[1]: line for line in out.stdout.splitlines() if line.startswith("dry-run ")}
 
@@ -231,18 +231,15 @@ def test_both_sweeps_preview_and_run_at_smoke_scale_and_their_figures_regenerate
     assert "sweep: 54 jobs: 54 new" in said and set(study) == labels
     assert "num_envs=32" in study["env=MazeTV"] and "num_envs=128" in study["env=Zaxxon"]
     for name in ("juggling", "ant"):
-        said, lines = dry_run_lines(name, "seed=0", "feat=rf", cwd=tmp_path)
-        [line] = lines.values()
         # The family sweep's cell and the study's are one run: the same run_key.
-        assert line.split("run_key=")[1] == study[f"env={name.capitalize()}"].split("run_key=")[1]
+        cell = run_key(validate(compose_config(["seed=0", "feat=rf"], sweep=name)))
+        assert f"run_key={cell} " in study[f"env={name.capitalize()}"] + " "
     # The sweep files set the paper's scale, which scale=smoke does not override: each key is set here.
-    smoke = [*SHORT, "seed=0", "hydra.launcher.n_jobs=2", "scale.num_envs=4", "scale.num_steps=32",
+    smoke = [*SHORT, "seed=0", "hydra/launcher=basic", "scale.num_envs=4", "scale.num_steps=32",
              "scale.total_steps=256", "agent.num_minibatches=2", "agent.update_epochs=2"]  # fmt: skip
     for name, expected in (("juggling", {"bounces.png", "rollout_bounces.png"}), ("ant", {"distance.png"})):
         sweep = run_sweep(name, *smoke, cwd=tmp_path)
         assert sorted(load_study(sweep, store).finished().method) == ["idf", "rf"]
         report = tmp_path / name
-        out = subprocess.run([sys.executable, "-m", "analysis", sweep, "--out", str(report)],
-                             capture_output=True, text=True, cwd=tmp_path, timeout=300)  # fmt: skip
-        assert out.returncode == 0, out.stderr[-3000:]
+        assert analysis_main([sweep, "--out", str(report), "--cache", str(tmp_path / "cache")]) == 0
         assert expected | {"episode_lengths.png"} <= {p.name for p in report.iterdir()}

@@ -14,7 +14,7 @@ from curiosity.envs.pong2p import JointPong, joint_to_players
 from curiosity.envs.wrappers import FrameSkip
 from curiosity.trainer import train
 from curiosity.validation import validate
-from tests.conftest import cli, run_sweep
+from tests.conftest import run_sweep
 
 
 def wrappers(env):
@@ -231,7 +231,9 @@ def test_init_from_errors(compose_cfg, store):
 
 # -- end to end: the sweeps at smoke scale, and their figures ----------------------------------------
 
-SMOKE = ["scale=smoke", "seed=0", "env.max_episode_steps=20", "progress=false", "hydra.launcher.n_jobs=2"]
+# The sweep files' paper settings at smoke scale, two PPO epochs (plumbing: the figures, not the learning).
+SMOKE = ["scale=smoke", "seed=0", "env.max_episode_steps=20", "progress=false", "hydra/launcher=basic",
+         "agent.update_epochs=2"]  # fmt: skip
 
 
 def sweep(name, *extra, cwd):
@@ -248,18 +250,16 @@ def test_mario_and_pong_sweeps_run_and_their_figures_regenerate(tmp_path, store)
     [ax] = [a for a in fig.axes if a.get_visible()]
     assert ax.get_title() == "Mario-1-2" and len(ax.get_lines()) == 2
 
-    scaling = load_study(sweep("mario_scaling", "scale.num_envs=8,16", "scale.total_steps=512", cwd=tmp_path), store)
-    assert sorted(scaling.finished().method) == ["rf (scale.num_envs=16)", "rf (scale.num_envs=8)"]
+    grid = ["scale.num_envs=4,8", "agent.num_minibatches=4", "scale.total_steps=256"]
+    scaling = load_study(sweep("mario_scaling", *grid, cwd=tmp_path), store)
+    assert sorted(scaling.finished().method) == ["rf (scale.num_envs=4)", "rf (scale.num_envs=8)"]
     fig = figures.panels(scaling, "ext/return_mean", x="grad_updates")
     ax = fig.axes[0]
     assert ax.get_xlabel() == "gradient updates" and len(ax.get_lines()) == 2
-    # 8 envs: 4 updates x 6 epochs x 8 minibatches; 16 envs: 2 updates of the same
-    assert sorted(max(line.get_xdata()) for line in ax.get_lines()) == pytest.approx([2 * 6 * 8, 4 * 6 * 8])
+    # 4 envs: 4 updates x 2 epochs x 4 minibatches; 8 envs: 2 updates of the same
+    assert sorted(max(line.get_xdata()) for line in ax.get_lines()) == pytest.approx([2 * 2 * 4, 4 * 2 * 4])
 
     pong = load_study(sweep("pong2p", "feat=rf", cwd=tmp_path), store)
     fig = figures.panels(pong, "ext/length_mean")
     assert [a.get_title() for a in fig.axes if a.get_visible()] == ["Pong2P"]
     assert pong.finished().iloc[0]["ext/length_mean"] == pytest.approx(21.0)  # capped at 20 (+1) steps
-
-    out = cli(["env=mario", "feat=rf", "scale=smoke"], cwd=tmp_path)  # the issue's own command
-    assert out.returncode == 0, out.stderr[-3000:]

@@ -11,11 +11,13 @@ import pytest
 from mlflow import MlflowClient
 
 from analysis import figures
+from analysis.__main__ import main as analysis_main
 from analysis.load import load_study
 from curiosity.config import ConfigError, GymConfig, MazeConfig
 from curiosity.envs import env_fn, validate_env
 from curiosity.envs.maze_world import CHANNELS, FORWARD, LEFT, NOOP, RIGHT, TV, NineRoomMaze
 from curiosity.episodes import EpisodeStats
+from curiosity.trainer import train
 from curiosity.validation import validate
 from tests.conftest import ROOT, cli, run_sweep
 
@@ -300,8 +302,9 @@ class VectorOnly(gym.Env):
 
 # -- end to end ---------------------------------------------------------------------------------------------
 
-SMOKE = ["scale=smoke", "seed=0", "env.max_episode_steps=40", "progress=false", "hydra.launcher.n_jobs=2",
-         "scale.num_envs=4", "scale.num_steps=32", "scale.total_steps=256", "agent.num_minibatches=2"]  # fmt: skip
+SMOKE = ["scale=smoke", "seed=0", "env.max_episode_steps=40", "progress=false", "hydra/launcher=basic",
+         "scale.num_envs=4", "scale.num_steps=32", "scale.total_steps=256", "agent.num_minibatches=2",
+         "agent.update_epochs=1"]  # fmt: skip
 
 
 def sweep(name, *extra, cwd):
@@ -309,12 +312,11 @@ def sweep(name, *extra, cwd):
 
 
 @pytest.mark.slow
-def test_the_issues_commands_finish_into_mlflow_with_the_maze_metrics(tmp_path, store):
+def test_maze_runs_with_and_without_the_tv_finish_into_mlflow_with_the_maze_metrics(compose_cfg, store):
+    # The issue's commands, trained in this process (the CLI and the launcher: the sweeps below, test_train.py).
     for extra in ([], ["env.tv=true", "video.enabled=true", "video.max_steps=30"]):
-        out = cli(
-            ["env=maze", "agent=ext_int", "feat=rf", "scale=smoke", "env.max_episode_steps=30", *extra], cwd=tmp_path
-        )
-        assert out.returncode == 0, out.stderr[-3000:]
+        args = ["env=maze", "agent=ext_int", "feat=rf", "scale=smoke", "env.max_episode_steps=30", "threads=1", *extra]
+        assert train(validate(compose_cfg(args))) == "finished"
     client = MlflowClient(store)
     runs = client.search_runs([client.get_experiment_by_name("curiosity").experiment_id])
     by_env = {r.data.tags["env"]: r for r in runs}
@@ -341,10 +343,6 @@ def test_the_maze_and_noisy_tv_sweeps_run_at_smoke_scale_and_their_figures_regen
     assert tv.finished().set_index("env").loc["Maze", "run_id"] in set(study.finished().run_id)
     fig = figures.panels(tv, "env/tv_presses")
     assert [a.get_title() for a in fig.axes if a.get_visible()] == ["MazeTV"]
-    out = subprocess.run(
-        [sys.executable, "-m", "analysis", name, "--out", str(tmp_path / "report")],
-        capture_output=True, text=True, cwd=tmp_path, timeout=300,
-    )  # fmt: skip
-    assert out.returncode == 0, out.stderr[-3000:]
+    assert analysis_main([name, "--out", str(tmp_path / "report"), "--cache", str(tmp_path / "cache")]) == 0
     made = {p.name for p in (tmp_path / "report").iterdir()}
     assert {"returns.png", "success.png", "maze_rooms.png", "tv_presses.png"} <= made

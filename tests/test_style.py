@@ -45,3 +45,14 @@ def test_nothing_points_outside_the_repository():
     outside = b"../" + b"shared"  # the reference folder beside the checkout, which users do not have
     found = [f for f in files if (ROOT / f).is_file() and outside in (ROOT / f).read_bytes()]
     assert not found, found
+
+
+def test_a_hung_test_fails_within_its_time_limit_naming_itself_with_its_stack(tmp_path):
+    # The suite's own settings (pyproject.toml), with the limit cut from 5 minutes to 2 seconds.
+    (tmp_path / "test_hang.py").write_text("import time\n\n\ndef test_waits_forever():\n    time.sleep(3600)\n")
+    cmd = [sys.executable, "-m", "pytest", "-c", str(ROOT / "pyproject.toml"), "--rootdir", str(tmp_path), "-n", "0"]
+    out = subprocess.run([*cmd, "-o", "timeout=2", "test_hang.py"], cwd=tmp_path, capture_output=True, text=True,
+                         timeout=120)  # fmt: skip
+    assert out.returncode == 1, out.stdout[-3000:]
+    assert "Timeout (>2.0s)" in out.stdout and "time.sleep(3600)" in out.stdout  # the limit, and where it hung
+    assert "FAILED test_hang.py::test_waits_forever" in out.stdout

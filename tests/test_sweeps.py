@@ -17,9 +17,9 @@ from curiosity.config import AtariConfig
 from curiosity.cores import cpu_share
 from curiosity.envs import env_fn
 from curiosity.schema import LEASE_TAG, STOP_REASON_TAG
-from curiosity.tracking import PARENT_RUN_ENV, prepare_experiment
-from tests.conftest import CONF, ROOT, cli
-from tests.services import mlflow_server, postgres, slurm_cluster, wait_for
+from curiosity.tracking import prepare_experiment
+from tests.conftest import CONF, PLUMBING, ROOT, cli
+from tests.services import wait_for
 
 
 def games_of(env_set: str) -> list[str]:
@@ -105,7 +105,8 @@ def test_design_card_grid_dry_runs_to_192_jobs(tmp_path, empty_store):
 
 @pytest.mark.slow
 def test_sweep_file_dry_run(tmp_path, store):
-    out = cli(["-cd", str(ROOT / "sweeps"), "-cn", "sparse", "dry_run=true", "scale=laptop"], cwd=tmp_path)
+    out = cli(["-cd", str(ROOT / "sweeps"), "-cn", "sparse", "dry_run=true", "scale=laptop", "hydra/launcher=basic"],
+              cwd=tmp_path)  # fmt: skip
     assert out.returncode == 0, out.stderr[-3000:]
     lines = [line for line in out.stdout.splitlines() if line.startswith("dry-run ")]
     assert len(lines) == 30 and all("scale=laptop" in line for line in lines)
@@ -113,12 +114,13 @@ def test_sweep_file_dry_run(tmp_path, store):
 
 
 SWEEP = ["-m", "scale=smoke", "env.game=Pong,Breakout", "feat=rf,idf", "progress=false"]
+PARALLEL = [*SWEEP, "hydra.launcher.n_jobs=2"]  # two writers at once, however many cores this worker has
 
 
 @pytest.mark.slow
 def test_parallel_sweep_then_rerun_creates_nothing(tmp_path, empty_store):
     start = time.time()
-    out = cli(SWEEP, cwd=tmp_path)
+    out = cli(PARALLEL, cwd=tmp_path)
     elapsed = time.time() - start
     assert out.returncode == 0, out.stderr[-3000:]
     text = out.stdout + out.stderr
@@ -139,14 +141,14 @@ def test_parallel_sweep_then_rerun_creates_nothing(tmp_path, empty_store):
     assert "**env.game**: Pong, Breakout" in note and "4 jobs" in note
     print(f"4-job parallel sweep: {elapsed:.1f} s")
 
-    again = cli(SWEEP, cwd=tmp_path)
+    again = cli(PARALLEL, cwd=tmp_path)
     assert again.returncode == 0, again.stderr[-3000:]
     assert "sweep: 4 jobs: 4 already finished" in again.stdout
     _, parents, children_after = runs_of(empty_store)
     assert len(parents) == 1 and len(children_after) == 4
 
     # The grid with a second seed, previewed: each feat's two finished runs (Pong, Breakout) price its new ones.
-    preview = cli([*SWEEP, "seed=0,1", "dry_run=true"], cwd=tmp_path)
+    preview = cli([*SWEEP, "seed=0,1", "dry_run=true", "hydra/launcher=basic"], cwd=tmp_path)
     assert preview.returncode == 0, preview.stderr[-3000:]
     assert "estimate: 8 jobs, 4 finished, 4 to train: " in preview.stdout
     cores = children[0].data.tags["cores"]
@@ -154,17 +156,9 @@ def test_parallel_sweep_then_rerun_creates_nothing(tmp_path, empty_store):
     assert preview.stdout.count("  2 runs at ") == 2 and preview.stdout.count(priced) == 2, preview.stdout
 
 
-def test_single_run_ignores_a_parent_left_over_from_an_earlier_sweep(tmp_path, store, monkeypatch):
-    monkeypatch.setenv(PARENT_RUN_ENV, "0123456789abcdef0123456789abcdef")  # e.g. exported by a sweep in this shell
-    out = cli(["scale=smoke", "env.game=Pong"], cwd=tmp_path)
-    assert out.returncode == 0, out.stderr[-3000:]
-    _, parents, [run] = runs_of(store)
-    assert parents == [] and "mlflow.parentRunId" not in run.data.tags and run.info.status == "FINISHED"
-
-
 @pytest.mark.slow
 def test_killed_sweep_rerun_finishes_only_the_rest(tmp_path, store):
-    sweep = [*SWEEP, "scale.total_steps=768", "checkpoint_minutes=0", "hydra.launcher.n_jobs=2"]
+    sweep = [*SWEEP, *PLUMBING, "scale.total_steps=768", "checkpoint_minutes=0", "hydra.launcher.n_jobs=2"]
     prepare_experiment(store, "curiosity")  # so that this test's polling client never races the migrations
     proc = cli(sweep, cwd=tmp_path, background=True)
     client = MlflowClient(store)
@@ -194,8 +188,8 @@ def test_killed_sweep_rerun_finishes_only_the_rest(tmp_path, store):
 
 @pytest.mark.slow
 def test_the_jobs_of_a_killed_launcher_checkpoint_and_stop_and_the_rerun_resumes_them(tmp_path, store):
-    sweep = ["-m", "scale=smoke", "scale.total_steps=1536", "checkpoint_minutes=60", "progress=false", "seed=0,1",
-             "hydra.launcher.n_jobs=2"]  # fmt: skip  # two jobs of 12 updates at once
+    sweep = ["-m", "scale=smoke", *PLUMBING, "scale.total_steps=1536", "checkpoint_minutes=60", "progress=false",
+             "seed=0,1", "hydra.launcher.n_jobs=2"]  # fmt: skip  # two jobs of 12 updates at once
     prepare_experiment(store, "curiosity")
     proc = cli(sweep, cwd=tmp_path, background=True)
 
@@ -248,7 +242,7 @@ def test_failed_cell_does_not_stop_the_others(tmp_path, store):
 @pytest.mark.slow
 def test_random_baseline_is_one_run_per_game_and_seed(tmp_path, store):
     out = cli(
-        ["-m", "agent=random", "feat=rf,idf", "env.game=Pong", "scale=smoke", "hydra.launcher.n_jobs=1"], cwd=tmp_path
+        ["-m", "agent=random", "feat=rf,idf", "env.game=Pong", "scale=smoke", "hydra/launcher=basic"], cwd=tmp_path
     )
     assert out.returncode == 0, out.stderr[-3000:]
     assert "sweep: 2 jobs: 1 already finished, 1 finished" in out.stdout
@@ -267,60 +261,3 @@ def test_cpu_share_splits_cores_between_parallel_jobs():
     assert (
         cpu_share(OmegaConf.create({"_target_": "hydra._internal.core_plugins.basic_launcher.BasicLauncher"}), 16) == 16
     )
-
-
-TWO_JOBS = ["-m", "scale=smoke", "env.game=Pong", "feat=rf,idf", "progress=false"]
-
-
-def assert_two_finished_children(uri):
-    _, [parent], children = runs_of(uri)
-    assert len(children) == 2 and all(r.info.status == "FINISHED" for r in children)
-    assert {r.data.tags["mlflow.parentRunId"] for r in children} == {parent.info.run_id}
-    return children
-
-
-@pytest.mark.slow
-def test_tracking_server_on_postgresql(tmp_path, monkeypatch):
-    with postgres() as db, mlflow_server(db, tmp_path / "artifacts") as uri:
-        monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
-        out = cli([*TWO_JOBS, "tracking=server", f"tracking.uri={uri}"], cwd=tmp_path)
-        assert out.returncode == 0, out.stderr[-3000:]
-        children = assert_two_finished_children(uri)
-        client = MlflowClient(uri)
-        assert client.list_artifacts(children[0].info.run_id, "checkpoints")  # proxied through the server
-        assert list((tmp_path / "artifacts").rglob("checkpoint-*.pt"))
-        assert not (tmp_path / "mlflow.db").exists()
-
-
-@pytest.mark.slow
-def test_ray_launcher_local_instance(tmp_path, store):
-    ray = [
-        "hydra/launcher=ray",
-        "+hydra.launcher.ray.init.num_cpus=2",
-        "+hydra.launcher.ray.init.include_dashboard=false",
-    ]
-    out = cli([*TWO_JOBS, *ray], cwd=tmp_path, timeout=600)
-    assert out.returncode == 0, out.stderr[-3000:]
-    assert "Started a local Ray instance" in out.stdout + out.stderr
-    assert_two_finished_children(store)
-    leftover = subprocess.run(["pgrep", "-f", "raylet"], capture_output=True, text=True).stdout.split()
-    assert not leftover, "ray processes left behind"
-
-
-@pytest.mark.slow
-def test_submitit_slurm_launcher_on_a_one_node_cluster(tmp_path, store):
-    with slurm_cluster() as env:
-        slurm = ["hydra/launcher=submitit_slurm", "hydra.launcher.partition=test", "hydra.launcher.cpus_per_task=1"]
-        slurm += ["hydra.launcher.mem_gb=2", "hydra.launcher.timeout_min=10"]
-        proc = subprocess.run(
-            [*cli_cmd(tmp_path), *TWO_JOBS, *slurm], cwd=tmp_path, env={**env, "MLFLOW_TRACKING_URI": store},
-            capture_output=True, text=True, timeout=600,
-        )  # fmt: skip
-        assert proc.returncode == 0, proc.stderr[-3000:]
-        assert_two_finished_children(store)
-        logs = "".join(p.read_text() for p in tmp_path.rglob("*_log.out"))
-        assert "submitit INFO" in logs  # the jobs ran under submitit's SLURM job environment
-
-
-def cli_cmd(tmp_path):
-    return [sys.executable, str(ROOT / "run.py")]

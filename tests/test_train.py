@@ -1,5 +1,10 @@
-"""End to end: every feat trains into MLflow; runs are deterministic; kill -9 and resume; finished runs are skipped."""
+"""End to end: every feat trains into MLflow; runs are deterministic; kill -9 and resume; finished runs are skipped.
 
+Each run is trained once per module and read by every test that needs it (the `pinned`, `trained`
+and `cli_run` fixtures); the pinned curves are in the fast tier (`pytest -m "not slow"`).
+"""
+
+import logging
 import os
 import signal
 import time
@@ -8,12 +13,13 @@ import pytest
 from mlflow import MlflowClient
 
 from curiosity.malloc import CHOICES
-from curiosity.tracking import prepare_experiment
+from curiosity.tracking import PARENT_RUN_ENV, prepare_experiment
 from curiosity.trainer import train
 from curiosity.validation import validate
-from tests.conftest import cli
+from tests.conftest import PLUMBING, cli, compose_config, copy_of_new_store
 
-pytestmark = pytest.mark.slow
+pytestmark = pytest.mark.xdist_group("train")  # the module's fixtures train once, on one worker
+slow = pytest.mark.slow
 
 EXPECTED_TAGS = {"env", "env_family", "feat", "agent", "scale", "seed", "run_key", "git_sha", "checkpoint", "malloc"}
 EXPECTED_METRICS = {
@@ -41,16 +47,74 @@ def runs(uri, experiment="curiosity"):
     return client, (client.search_runs([exp.experiment_id]) if exp else [])
 
 
-@pytest.mark.parametrize("feat", ["rf", "idf", "vae", "pixels"])
-def test_each_feat_trains_into_mlflow(tmp_path, store, feat):
-    out = cli([f"feat={feat}", "scale=smoke", "env.game=Pong", "seed=3"], cwd=tmp_path)
-    assert out.returncode == 0, out.stderr[-3000:]
-    client, found = runs(store)
-    assert len(found) == 1
-    run = found[0]
+FEATS = ["rf", "idf", "vae", "pixels"]
+
+
+def smoke_cfg(compose_cfg, *extra):
+    return validate(compose_cfg(["scale=smoke", "env_workers=0", "threads=1", *extra]))
+
+
+def curve_of(client, run_id, keys):
+    return {k: [(m.step, m.value) for m in client.get_metric_history(run_id, k)] for k in keys}
+
+
+def precision_modes():
+    import torch
+
+    return torch.backends.cudnn.conv.fp32_precision, torch.backends.cuda.matmul.fp32_precision
+
+
+class Warnings(logging.Handler):
+    def __init__(self):
+        super().__init__(logging.WARNING)
+        self.lines = []
+
+    def emit(self, record):
+        self.lines.append(record.getMessage())
+
+
+def train_in_store(uri, feats, seen, *extra):
+    """Each feat's smoke run (Breakout, seed 0, one thread) into the store at `uri`, in-process.
+
+    Before each run TF32 is switched on, as PyTorch's own default does for cuDNN convolutions: the
+    modes after the run, and the trainer's warnings during it, go into `seen` for the precision tests.
+    """
+    import torch
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("MLFLOW_TRACKING_URI", uri)
+        for feat in feats:
+            warnings = Warnings()
+            logging.getLogger("curiosity.trainer").addHandler(warnings)
+            torch.backends.cudnn.conv.fp32_precision = "tf32"
+            try:
+                assert train(smoke_cfg(compose_config, f"feat={feat}", "video.enabled=false", *extra)) == "finished"
+                seen[feat] = {"modes": precision_modes(), "warnings": warnings.lines}
+            finally:
+                logging.getLogger("curiosity.trainer").removeHandler(warnings)
+                torch.backends.cudnn.conv.fp32_precision = torch.backends.cuda.matmul.fp32_precision = "ieee"
+    _, found = runs(uri)
+    return uri, {r.data.tags["feat"]: r for r in found}, seen
+
+
+@pytest.fixture(scope="module")
+def pinned(tmp_path_factory, new_store_file):
+    """The pinned configs (rf, idf) trained once into one store: (its URI, {feat: run}, {feat: what it saw})."""
+    return train_in_store(copy_of_new_store(new_store_file, tmp_path_factory.mktemp("trained")), ["rf", "idf"], {})
+
+
+@pytest.fixture(scope="module")
+def trained(pinned):
+    """Every feat's smoke run in the pinned runs' store: vae and pixels (one PPO epoch of two minibatches) join
+    rf and idf."""
+    uri, _, seen = pinned
+    return train_in_store(uri, ["vae", "pixels"], dict(seen), *PLUMBING)
+
+
+def assert_a_finished_smoke_run(client, run, env, feat, seed, tmp_path):
     assert run.info.status == "FINISHED"
     assert EXPECTED_TAGS <= set(run.data.tags)
-    assert (run.data.tags["env"], run.data.tags["feat"], run.data.tags["seed"]) == ("Pong", feat, "3")
+    assert (run.data.tags["env"], run.data.tags["feat"], run.data.tags["seed"]) == (env, feat, str(seed))
     assert len(run.data.tags["run_key"]) == 16
     assert run.data.tags["malloc"] in CHOICES
     assert EXPECTED_METRICS <= set(run.data.metrics)
@@ -68,24 +132,68 @@ def test_each_feat_trains_into_mlflow(tmp_path, store, feat):
         assert run.data.metrics["loss/aux"] == 0.0
 
 
-def smoke_cfg(compose_cfg, *extra):
-    return validate(compose_cfg(["scale=smoke", "env_workers=0", "threads=1", *extra]))
+@slow
+@pytest.mark.parametrize("feat", FEATS)
+def test_each_feat_trains_into_mlflow(trained, feat, tmp_path):
+    uri, by_feat, _ = trained
+    client, found = runs(uri)
+    assert len(found) == len(FEATS)  # one run each
+    assert_a_finished_smoke_run(client, by_feat[feat], "Breakout", feat, 0, tmp_path)
 
 
-def curve_of(client, run_id, keys):
-    return {k: [(m.step, m.value) for m in client.get_metric_history(run_id, k)] for k in keys}
+@slow
+def test_finished_run_is_not_trained_again(trained, compose_cfg, monkeypatch):
+    uri, by_feat, _ = trained
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    assert train(smoke_cfg(compose_cfg, "feat=idf", "video.enabled=false")) == "already finished"
+    client, found = runs(uri)
+    assert len(found) == len(FEATS) and all(r.info.status == "FINISHED" for r in found)
+    history = client.get_metric_history(by_feat["idf"].info.run_id, "perf/sps")
+    assert [m.step for m in history] == [128, 256]  # nothing logged by the second call
 
 
-def test_same_seed_same_first_updates(compose_cfg, store):
-    keys = sorted(EXPECTED_METRICS - {"perf/sps"})
-    assert train(smoke_cfg(compose_cfg, "feat=idf", "tracking.experiment=a")) == "finished"
-    assert train(smoke_cfg(compose_cfg, "feat=idf", "tracking.experiment=b")) == "finished"
-    assert train(smoke_cfg(compose_cfg, "feat=idf", "tracking.experiment=c", "seed=1")) == "finished"
-    (client, [a]), (_, [b]), (_, [c]) = runs(store, "a"), runs(store, "b"), runs(store, "c")
-    curve_a, curve_b = curve_of(client, a.info.run_id, keys), curve_of(client, b.info.run_id, keys)
-    assert curve_a == curve_b
-    assert curve_a != curve_of(client, c.info.run_id, keys)
+# -- a single run through the CLI ---------------------------------------------------------------------------
 
+LEFT_OVER_PARENT = "0123456789abcdef0123456789abcdef"  # e.g. exported by a sweep earlier in this shell
+
+
+@pytest.fixture(scope="module")
+def cli_run(tmp_path_factory, new_store_file):
+    """`python run.py feat=rf scale=smoke env.game=Pong seed=3` with a video, as a user runs it, from a shell
+    that still holds a sweep's parent run id: (its output, the store's URI, the run)."""
+    tmp = tmp_path_factory.mktemp("cli")
+    uri = copy_of_new_store(new_store_file, tmp)
+    command = ["feat=rf", "scale=smoke", "env.game=Pong", "seed=3", "video.enabled=true", "video.max_steps=50"]
+    out = cli(command, cwd=tmp, env={**os.environ, "MLFLOW_TRACKING_URI": uri, PARENT_RUN_ENV: LEFT_OVER_PARENT})
+    _, found = runs(uri)
+    return out, uri, found
+
+
+@slow
+def test_a_single_run_through_the_cli_trains_into_mlflow(cli_run, tmp_path):
+    out, uri, found = cli_run
+    assert out.returncode == 0, out.stderr[-3000:]
+    [run] = found
+    assert_a_finished_smoke_run(MlflowClient(uri), run, "Pong", "rf", 3, tmp_path)
+
+
+@slow
+def test_video_artifact(cli_run, trained):
+    _, uri, [run] = cli_run
+    [video] = MlflowClient(uri).list_artifacts(run.info.run_id, "video")
+    assert video.path == "video/agent.mp4" and video.file_size > 1000
+    uri, by_feat, _ = trained  # video.enabled=false records none
+    assert not any(MlflowClient(uri).list_artifacts(r.info.run_id, "video") for r in by_feat.values())
+
+
+@slow
+def test_single_run_ignores_a_parent_left_over_from_an_earlier_sweep(cli_run):
+    _, _, found = cli_run
+    assert [r.data.tags.get("is_sweep") for r in found] == [None]  # no parent run was made or joined
+    assert "mlflow.parentRunId" not in found[0].data.tags and found[0].info.status == "FINISHED"
+
+
+# -- pinned curves, determinism, precision --------------------------------------------------------------------
 
 # Two smoke updates of Breakout, seed 0, one thread, in-process envs: the numbers this code gave when
 # it was pinned (and gave before the trainer and data-contract refactors). A change that moves them
@@ -113,29 +221,45 @@ PINNED = {
 
 
 @pytest.mark.parametrize("feat", sorted(PINNED))
-def test_a_short_run_reproduces_its_pinned_curve(compose_cfg, store, feat):
-    assert train(smoke_cfg(compose_cfg, f"feat={feat}", "video.enabled=false")) == "finished"
-    client, [run] = runs(store)
-    for key, pinned in PINNED[feat].items():
-        got = [m.value for m in client.get_metric_history(run.info.run_id, key)]
-        assert got == pytest.approx(pinned, rel=1e-5, abs=1e-9), key
+def test_a_short_run_reproduces_its_pinned_curve(pinned, feat):
+    uri, by_feat, _ = pinned
+    client = MlflowClient(uri)
+    for key, values in PINNED[feat].items():
+        got = [m.value for m in client.get_metric_history(by_feat[feat].info.run_id, key)]
+        assert got == pytest.approx(values, rel=1e-5, abs=1e-9), key
 
 
-def test_tf32_is_off_unless_asked(compose_cfg, store):
-    import torch
-
-    # PyTorch's own default lets cuDNN convolutions use TF32; a run must not inherit it.
-    torch.backends.cudnn.conv.fp32_precision = "tf32"
-    assert train(smoke_cfg(compose_cfg, "video.enabled=false")) == "finished"
-    assert (torch.backends.cudnn.conv.fp32_precision, torch.backends.cuda.matmul.fp32_precision) == ("ieee", "ieee")
-    assert train(smoke_cfg(compose_cfg, "video.enabled=false", "tf32=true")) == "finished"
-    assert (torch.backends.cudnn.conv.fp32_precision, torch.backends.cuda.matmul.fp32_precision) == ("tf32", "tf32")
+@slow
+def test_same_seed_same_first_updates(trained, compose_cfg, store):
+    uri, by_feat, _ = trained
+    keys = sorted(EXPECTED_METRICS - {"perf/sps"})
+    assert train(smoke_cfg(compose_cfg, "feat=idf", "video.enabled=false")) == "finished"  # the pinned idf again
+    assert train(smoke_cfg(compose_cfg, "feat=idf", "video.enabled=false", "seed=1")) == "finished"
     client, found = runs(store)
-    assert len({r.data.tags["run_key"] for r in found}) == 2  # a TF32 run is another experiment
-    torch.backends.cudnn.conv.fp32_precision = torch.backends.cuda.matmul.fp32_precision = "ieee"
+    again, other = sorted(found, key=lambda r: r.data.tags["seed"])
+    first = curve_of(MlflowClient(uri), by_feat["idf"].info.run_id, keys)
+    assert curve_of(client, again.info.run_id, keys) == first  # to the bit, after other runs in this process
+    assert curve_of(client, other.info.run_id, keys) != first
 
 
-def test_bf16_on_a_cpu_without_bf16_kernels_warns(compose_cfg, store, caplog):
+@slow
+def test_tf32_is_off_unless_asked(trained, compose_cfg, store):
+    _, by_feat, seen = trained
+    # PyTorch's own default lets cuDNN convolutions use TF32: the pinned runs started with it on, and ran without.
+    assert all(s["modes"] == ("ieee", "ieee") for s in seen.values())
+    try:
+        assert train(smoke_cfg(compose_cfg, "video.enabled=false", "tf32=true")) == "finished"
+        assert precision_modes() == ("tf32", "tf32")
+    finally:
+        import torch
+
+        torch.backends.cudnn.conv.fp32_precision = torch.backends.cuda.matmul.fp32_precision = "ieee"
+    _, [tf32] = runs(store)
+    assert tf32.data.tags["run_key"] != by_feat["rf"].data.tags["run_key"]  # a TF32 run is another experiment
+
+
+@slow
+def test_bf16_on_a_cpu_without_bf16_kernels_warns(trained, compose_cfg, store, caplog):
     import torch
 
     # Where oneDNN has no bf16 kernels (AVX2 CPUs), bf16 convolutions take a slow path: say so, then train as asked.
@@ -143,23 +267,21 @@ def test_bf16_on_a_cpu_without_bf16_kernels_warns(compose_cfg, store, caplog):
     with caplog.at_level("WARNING", logger="curiosity.trainer"):
         assert train(smoke_cfg(compose_cfg, "video.enabled=false", "precision=bf16")) == "finished"
     assert ("precision=bf16 on a CPU without bf16 kernels" in caplog.text) == without
-    caplog.clear()
-    with caplog.at_level("WARNING", logger="curiosity.trainer"):
-        assert train(smoke_cfg(compose_cfg, "video.enabled=false")) == "finished"
-    assert "precision=bf16" not in caplog.text
+    _, _, seen = trained
+    assert not [line for s in seen.values() for line in s["warnings"] if "precision=bf16" in line]  # fp32: no word
 
 
-def test_finished_run_is_not_trained_again(compose_cfg, store, caplog):
-    cfg = smoke_cfg(compose_cfg)
-    assert train(cfg) == "finished"
-    assert train(cfg) == "already finished"
-    client, found = runs(store)
-    assert len(found) == 1 and found[0].info.status == "FINISHED"
-
-
+@slow
 def test_kill_9_then_rerun_resumes_with_continuous_metric_steps(tmp_path, store):
     # 12 updates; env workers, which the killed trainer leaves behind
-    args = ["scale=smoke", "scale.total_steps=1536", "checkpoint_minutes=0", "progress=false", "env_workers=2"]
+    args = [
+        "scale=smoke",
+        *PLUMBING,
+        "scale.total_steps=1536",
+        "checkpoint_minutes=0",
+        "progress=false",
+        "env_workers=2",
+    ]
     prepare_experiment(store, "curiosity")  # so that this test's polling client never races the migrations
     proc = cli(args, cwd=tmp_path, background=True)
     client = MlflowClient(store)
@@ -173,7 +295,7 @@ def test_kill_9_then_rerun_resumes_with_continuous_metric_steps(tmp_path, store)
             os.kill(proc.pid, signal.SIGKILL)
             killed_at = int(tag[-10:-3])
             break
-        time.sleep(0.2)
+        time.sleep(0.5)  # each poll is a store query, on the core the trainer runs on
     proc.wait(timeout=30)
     assert killed_at is not None, "the run finished before it could be killed"
     (run,) = client.search_runs([client.get_experiment_by_name("curiosity").experiment_id])
@@ -194,11 +316,3 @@ def test_kill_9_then_rerun_resumes_with_continuous_metric_steps(tmp_path, store)
     again = cli(args, cwd=tmp_path)
     assert again.returncode == 0 and "already finished" in again.stderr + again.stdout
     assert len(client.search_runs([client.get_experiment_by_name("curiosity").experiment_id])) == 1
-
-
-def test_video_artifact(tmp_path, store):
-    out = cli(["scale=smoke", "video.enabled=true", "video.max_steps=50"], cwd=tmp_path)
-    assert out.returncode == 0, out.stderr[-3000:]
-    client, [run] = runs(store)
-    [video] = client.list_artifacts(run.info.run_id, "video")
-    assert video.path == "video/agent.mp4" and video.file_size > 1000
