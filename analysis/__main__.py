@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 from pathlib import Path
 
 from analysis.load import load_study
 from analysis.report import build, log_to_parents
+from curiosity import process
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -32,8 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-log", action="store_true", help="do not log the results to the sweep's parent run")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
-    os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
-    os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")  # else a bar for every curve
+    process.configure()  # MLflow's environment and masked log records, as for training
 
     study = load_study(args.targets, args.tracking_uri, args.cache, args.filter)
     if study.runs.empty:

@@ -12,8 +12,11 @@ import hashlib
 import itertools
 import json
 import logging
+import os
 import re
+import socket
 import tempfile
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -27,6 +30,8 @@ from curiosity.schema import (
     CHECKPOINT_TAG,
     CURVE_ARTIFACT,
     CURVE_INDEX,
+    LEASE_EXPIRES_TAG,
+    LEASE_TAG,
     VOLATILE_KEYS,
     TrackingConfig,
     tracking_uri,
@@ -124,27 +129,33 @@ def _sweep_parent(client: MlflowClient, run_id: str) -> Run:
 
 
 def count_once(runs: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
-    """Finished runs of one (env, method, seed, setting) count once, never as extra seeds: the earliest is kept.
+    """Finished runs of one (env, method, seed, setting) count once, never as extra seeds: the earliest is kept
+    (of two that started at the same moment, the one that ended first, and the line says so).
 
-    The same run_key twice is one experiment recorded twice (pooled studies, a copied store); different
-    run_keys for the same settings are a conflict (e.g. runs made by different code versions), reported.
+    Called once the broken runs are gone (`drop_broken_runs`), so a short or NaN copy never displaces a
+    complete one. The same run_key twice is one experiment recorded twice (pooled studies, a copied
+    store); different run_keys for the same settings are a conflict (e.g. runs made by different code
+    versions), reported.
     """
     finished = runs[runs.status == "FINISHED"]
     dropped, issues = [], []
     for (env, method, seed, _), group in finished.groupby(["env", "method", "seed", "setting"]):
         if len(group) < 2:
             continue
-        group = group.sort_values(["start_time", "run_id"])
+        group = group.sort_values(["start_time", "end_time", "run_id"])
         kept, rest = group.iloc[0], group.iloc[1:]
         dropped += list(rest.index)
         others = ", ".join(rest.run_id)
+        tie = " (started at the same moment as another: the one that ended first)" * bool(
+            (rest.start_time == kept.start_time).any()
+        )
         if (rest.run_key == kept.run_key).all():
             issues.append(f"counted once: {env}/{method} seed {seed} has {len(group)} finished runs of run_key "
-                          f"{kept.run_key}; kept {kept.run_id}, left out {others}")  # fmt: skip
+                          f"{kept.run_key}; kept {kept.run_id}{tie}, left out {others}")  # fmt: skip
         else:
             keys = ", ".join(sorted(set(group.run_key)))
             issues.append(f"conflict: {env}/{method} seed {seed} has {len(group)} finished runs of one setting "
-                          f"but different run_keys ({keys}); kept the earliest, {kept.run_id}; "
+                          f"but different run_keys ({keys}); kept the earliest, {kept.run_id}{tie}; "
                           f"left out {others}")  # fmt: skip
     return runs.drop(index=dropped), issues
 
@@ -172,6 +183,8 @@ def run_row(run: Run) -> dict:
         "start_time": run.info.start_time,
         "end_time": run.info.end_time,
         "error": tags.get("error", ""),
+        "lease": tags.get(LEASE_TAG, ""),
+        "lease_expires": float(tags.get(LEASE_EXPIRES_TAG) or "nan"),
     }
     row |= {f"config.{k}": v for k, v in params.items()}
     row |= dict(run.data.metrics)
@@ -274,18 +287,45 @@ def missing_cells(runs: pd.DataFrame, parents: list[Run]) -> list[str]:
     return issues
 
 
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def stale(row, now: float | None = None) -> str | None:
+    """Why an unfinished run is probably dead, or None while it may still be training.
+
+    Its lease says who trains it (curiosity/tracking.py: Lease): a holder on this host whose process is
+    gone is dead; elsewhere, a lease not renewed by its heartbeat (every lease_seconds / 4, on a server)
+    past its expiry is. A run without a lease tag is taken at its word.
+    """
+    host, _, rest = row.lease.partition(":")
+    if host == socket.gethostname() and rest.partition(":")[0].isdigit():
+        pid = int(rest.partition(":")[0])
+        return None if _pid_alive(pid) else f"its trainer, pid {pid} on this host, is gone"
+    if row.lease and row.lease_expires < (now or time.time()):
+        return f"lease expired {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime(row.lease_expires))}"
+    return None
+
+
 def check(runs: pd.DataFrame) -> list[str]:
-    """What a reader must know before trusting the tables: failed or running cells; mixed settings."""
+    """What a reader must know before trusting the tables: failed, stale or running cells; mixed settings."""
     issues = []
     for row in runs[runs.status != "FINISHED"].itertuples():
+        dead = stale(row) if row.status == "RUNNING" else None
+        if dead is not None:
+            issues.append(f"stale ({dead}): probably dead; re-launch the sweep to resume it; left out: "
+                          f"{row.run_name} ({row.run_id})")  # fmt: skip
+            continue
         what = {"RUNNING": "still running", "FAILED": "failed", "KILLED": "killed"}.get(row.status, row.status)
         reason = f": {row.error}" if row.error else ""
         issues.append(f"{what}, left out: {row.run_name} ({row.run_id}){reason}")
     finished = runs[runs.status == "FINISHED"]
-    if len(finished) and ("ext/return_mean" not in finished or finished["ext/return_mean"].isna().any()):
-        silent = finished if "ext/return_mean" not in finished else finished[finished["ext/return_mean"].isna()]
-        names = ", ".join(sorted(silent.run_name))
-        issues.append(f"no episode finished, so no extrinsic return, in {len(silent)} run(s): {names}")
     for (env, method), group in finished.groupby(["env", "method"]):
         if group.setting.nunique() > 1:
             differ = _differing_config(group)
@@ -293,8 +333,10 @@ def check(runs: pd.DataFrame) -> list[str]:
     for env, group in finished.groupby("env"):
         budgets = group.groupby("method").total_steps.first()
         if budgets.nunique() > 1:
+            frames = int(budgets.min()) * int(group.frame_skip.iloc[0])
             issues.append(
-                f"{env}: budgets differ between methods ({', '.join(f'{m}: {b}' for m, b in budgets.items())})"
+                f"{env}: budgets differ between methods ({', '.join(f'{m}: {b}' for m, b in budgets.items())} agent "
+                f"steps): every comparison takes each method at the shortest, {frames:,} frames"
             )
     return issues
 
@@ -346,17 +388,27 @@ def load_study(
     runs = pd.DataFrame([run_row(r) for r in found], columns=None if found else list(RUN_COLUMNS))
     issues = ([] if found else [f"no runs in {name}"]) + issues + check(runs)
     runs = separate_settings(runs)
-    runs, duplicates = count_once(runs)
-    issues += duplicates
-    counted = set(runs.run_id)
-    curves = [load_curve(client, r, cache) for r in found if r.info.status == "FINISHED" and r.info.run_id in counted]
+    curves = [load_curve(client, r, cache) for r in found if r.info.status == "FINISHED"]
     empty = pd.DataFrame(columns=["run_id", *CURVE_INDEX, "metric", "value"])
     curves_df = pd.concat(curves, ignore_index=True) if curves else empty
+    # Broken runs leave first, so that of two copies of a cell the complete one is what counts.
     runs, broken = drop_broken_runs(runs, curves_df)
+    runs, duplicates = count_once(runs)
     curves_df = curves_df.dropna(subset=["value"])
-    issues += broken
     curves_df = curves_df[curves_df.run_id.isin(runs.run_id)]
+    issues += broken + duplicates + silent_runs(runs, curves_df)
     return Study(name, runs, curves_df, issues, [p.info.run_id for p in parents], uri)
+
+
+def silent_runs(runs: pd.DataFrame, curves: pd.DataFrame) -> list[str]:
+    """The finished runs kept in the study that never finished an episode (no finite return anywhere)."""
+    finished = runs[runs.status == "FINISHED"]
+    heard = set(curves[curves.metric == RETURN_METRIC].run_id)
+    silent = finished[~finished.run_id.isin(heard)]
+    if silent.empty:
+        return []
+    names = ", ".join(sorted(silent.run_name))
+    return [f"no episode finished, so no extrinsic return, in {len(silent)} run(s): {names}"]
 
 
 def drop_broken_runs(runs: pd.DataFrame, curves: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
@@ -385,4 +437,4 @@ def drop_broken_runs(runs: pd.DataFrame, curves: pd.DataFrame) -> tuple[pd.DataF
 
 RUN_COLUMNS = ("run_id", "run_name", "status", "env", "feat", "agent", "method", "seed", "scale", "run_key", "sweep",
                "parent_run_id", "shared_with", "total_steps", "frame_skip", "setting", "start_time", "end_time",
-               "error")  # fmt: skip
+               "error", "lease", "lease_expires")  # fmt: skip

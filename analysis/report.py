@@ -34,11 +34,12 @@ def build(study: Study, out: Path, reps: int = 2000) -> dict[str, list[Path]]:
     sections.append(_table(out, "final_returns", finals, tables.by_game_md(finals)))
     if tables.RANDOM in methods and methods - {tables.RANDOM}:
         wins = tables.win_rates(study)
-        sections.append(_table(out, "win_rates", wins, tables.win_rates_md(wins) + _paper_win_rates(study, wins)))
+        md = tables.win_rates_md(wins) + _paper_win_rates(study, wins)
+        sections.append(_table(out, "win_rates", wins, f"{tables.EQUAL_FRAMES}\n\n{md}"))
         details = [tables.compare(study, m, tables.RANDOM) for m in sorted(methods - {tables.RANDOM})]
         pd.concat([d for d in details if not d.empty] or details[:1]).to_csv(out / "win_rates_by_game.csv", index=False)
         agg = tables.aggregate(study, reps=reps)
-        sections.append(_table(out, "iqm", agg, tables.aggregate_md(agg)))
+        sections.append(_table(out, "iqm", agg, f"{tables.EQUAL_FRAMES}\n\n{tables.aggregate_md(agg)}"))
     if {"idf", "rf"} <= methods:
         h2h = tables.head_to_head(study, "idf", "rf")
         poi = tables.improvement(study, "idf", "rf")
@@ -46,11 +47,11 @@ def build(study: Study, out: Path, reps: int = 2000) -> dict[str, list[Path]]:
         md = tables.head_to_head_md(h2h) + f"\nProbability of improvement P(idf > rf) over games: {poi:.2f}\n"
         md += (f"\nThe paper: IDF better than RF on {paper.IDF_BETTER_THAN_RF:.0%} of the games "
                f"({paper.WIN_RATES_BUDGET}); ours: {_budget(study)}.\n")  # fmt: skip
-        sections.append(_table(out, "idf_vs_rf", h2h, md))
+        sections.append(_table(out, "idf_vs_rf", h2h, f"{tables.EQUAL_FRAMES}\n\n{md}"))
     if any(tables.is_sparse_method(m) for m in methods):
         ext = tables.extrinsic_vs_intrinsic(study)
         md = tables.by_game_md(ext, SPARSE_LABELS) + _paper_sparse(study, ext)
-        sections.append(_table(out, "extrinsic_vs_intrinsic", ext, md))
+        sections.append(_table(out, "extrinsic_vs_intrinsic", ext, f"{tables.EQUAL_FRAMES}\n\n{md}"))
 
     figures = []
     for spec in FIGURES:

@@ -2,6 +2,10 @@
 
 Final value of a run = the last point of its curve for the metric (by default `ext/return_mean`,
 the mean raw score of its last 100 episodes), i.e. at the end of its budget.
+
+Comparisons are made at equal frames (EQUAL_FRAMES): where the compared methods' budgets differ on
+a game, every method's value there is its last point at or before the shortest budget, never a
+longer run's end set against a shorter run's.
 """
 
 from __future__ import annotations
@@ -22,20 +26,47 @@ from analysis.stats import (
 
 RETURN = "ext/return_mean"
 RANDOM = "random"
+EQUAL_FRAMES = (
+    "Compared at equal frames: where the methods' budgets differ on a game, each method's value there "
+    "is taken at the shortest budget (its last point at or before it)."
+)
 
 
-def final_values(study: Study, metric: str = RETURN) -> pd.DataFrame:
-    """One row per finished run: env, method, seed and the run's final value of `metric`."""
-    sel = study.curves[study.curves.metric == metric].sort_values("step")
-    last = sel.groupby("run_id").value.last().rename("final")
+def final_values(study: Study, metric: str = RETURN, at: dict[str, float] | None = None) -> pd.DataFrame:
+    """One row per finished run: env, method, seed and the run's final value of `metric`; where `at`
+    gives a game a frame budget, its value at that budget (its last point at or before it)."""
+    sel = study.curves[study.curves.metric == metric]
     runs = study.finished()[["run_id", "env", "method", "seed"]]
+    if at:
+        limit = sel.run_id.map(runs.set_index("run_id").env.map(at)).fillna(np.inf)
+        sel = sel[sel.frames <= limit]
+    last = sel.sort_values("step").groupby("run_id").value.last().rename("final")
     return runs.merge(last, left_on="run_id", right_index=True, how="inner")
 
 
-def final_returns(study: Study, metric: str = RETURN) -> pd.DataFrame:
-    """Per game and method: mean, standard error and number of seeds of the final value."""
+def budgets(study: Study, methods, metric: str = RETURN) -> dict[str, dict[str, float]]:
+    """game -> method -> the frames its every run reached (the shortest of its runs' ends)."""
+    runs = study.finished()
+    runs = runs[runs.method.isin(list(methods))]
+    sel = study.curves[(study.curves.metric == metric) & study.curves.run_id.isin(runs.run_id)]
+    ends = sel.groupby("run_id").frames.max().rename("end")
+    per = runs.merge(ends, left_on="run_id", right_index=True).groupby(["env", "method"]).end.min()
+    out: dict[str, dict[str, float]] = {}
+    for (env, method), end in per.items():
+        out.setdefault(env, {})[method] = float(end)
+    return out
+
+
+def equal_frames(study: Study, methods, metric: str = RETURN) -> dict[str, float]:
+    """game -> the frame budget these methods are compared at: the shortest of theirs (load.check lists
+    the games where budgets differ)."""
+    return {env: min(ends.values()) for env, ends in budgets(study, methods, metric).items()}
+
+
+def final_returns(study: Study, metric: str = RETURN, at: dict[str, float] | None = None) -> pd.DataFrame:
+    """Per game and method: mean, standard error and number of seeds of the final value (at `at`, if given)."""
     rows = []
-    for (env, method), group in final_values(study, metric).groupby(["env", "method"]):
+    for (env, method), group in final_values(study, metric, at).groupby(["env", "method"]):
         mean, se, n = mean_se(group.final.values)
         rows.append({"env": env, "method": method, "mean": float(mean), "se": float(se), "seeds": int(n)})
     return pd.DataFrame(rows, columns=["env", "method", "mean", "se", "seeds"])
@@ -51,33 +82,34 @@ def compare(study: Study, a: str, b: str, metric: str = RETURN) -> pd.DataFrame:
     """Per game where both methods ran: is `a` better than `b` (by the mean over seeds)?
 
     `most`: the fraction of the common frame grid on which a's mean curve is above b's; a is better
-    'for the majority of training' when that exceeds one half. `end`: a's mean final value is above
-    b's. Ties are not wins. A game where the two share no grid point is left out (and listed in the
-    study's issues): an undefined comparison is not a loss.
+    'for the majority of training' when that exceeds one half. `end`: a's mean value at the end of
+    the shorter budget is above b's (EQUAL_FRAMES). Ties are not wins. A game where the two share no
+    grid point is left out (and listed in the study's issues): an undefined comparison is not a loss.
     """
     runs = study.finished()
-    finals = final_returns(study, metric).set_index(["env", "method"])
+    at = equal_frames(study, [a, b], metric)
+    finals = final_returns(study, metric, at).set_index(["env", "method"])
     rows = []
     for env in sorted(set(runs[runs.method == a].env) & set(runs[runs.method == b].env)):
-        if (env, a) not in finals.index or (env, b) not in finals.index:
-            continue  # no episode finished in one of them: nothing to compare
         ids = runs[(runs.env == env) & runs.method.isin([a, b])].run_id.tolist()
         grid = frame_grid(study.curves[study.curves.metric == metric], ids)
         ca, cb = _mean_curve(study, env, a, metric, grid), _mean_curve(study, env, b, metric, grid)
         both = ~np.isnan(ca) & ~np.isnan(cb)
-        if not both.any():  # undefined, which is not a loss: the game leaves this comparison, said so
+        if len(grid) and not both.any():  # undefined, which is not a loss: the game leaves this comparison, said so
             note = f"{env}: {a} and {b} share no point of the common frame grid; left out of {a} vs {b}"
             if note not in study.issues:
                 study.issues.append(note)
             continue
+        if (env, a) not in finals.index or (env, b) not in finals.index:
+            continue  # no episode finished in one of them: nothing to compare
         most = float(np.mean(ca[both] > cb[both]))
         fa, fb = finals.loc[(env, a), "mean"], finals.loc[(env, b), "mean"]
         rows.append(
             {"env": env, "a": a, "b": b, "frac_above": most, "better_most": bool(most > 0.5),
-             "final_a": fa, "final_b": fb, "better_end": bool(fa > fb)}
+             "final_a": fa, "final_b": fb, "better_end": bool(fa > fb), "frames": at[env]}
         )  # fmt: skip
     return pd.DataFrame(
-        rows, columns=["env", "a", "b", "frac_above", "better_most", "better_end", "final_a", "final_b"]
+        rows, columns=["env", "a", "b", "frac_above", "better_most", "better_end", "final_a", "final_b", "frames"]
     )
 
 
@@ -111,8 +143,9 @@ def head_to_head(study: Study, a: str = "idf", b: str = "rf", metric: str = RETU
 
 def extrinsic_vs_intrinsic(study: Study, metric: str = RETURN) -> pd.DataFrame:
     """The sparse-reward table: mean and standard error over seeds at the end, for extrinsic and ext_int
-    (and their variants by setting, e.g. the maze's 'ext_int (feat.kind=idf)')."""
-    finals = final_returns(study, metric)
+    (and their variants by setting, e.g. the maze's 'ext_int (feat.kind=idf)'), at equal frames."""
+    methods = [m for m in study.finished().method.unique() if is_sparse_method(m)]
+    finals = final_returns(study, metric, equal_frames(study, methods, metric))
     return finals[finals.method.map(is_sparse_method)].reset_index(drop=True)
 
 
@@ -130,7 +163,8 @@ def normalisation(study: Study, metric: str = RETURN) -> dict[str, tuple[float, 
     or the only method), has no 0-to-1 scale: it is left out of every normalised score, never mixed
     in as raw game points, and listed in the study's issues.
     """
-    means = final_values(study, metric).groupby(["env", "method"]).final.mean()
+    at = equal_frames(study, study.finished().method.unique(), metric)
+    means = final_values(study, metric, at).groupby(["env", "method"]).final.mean()
     scales = {}
     for env in sorted(means.index.get_level_values("env").unique()):
         if (env, RANDOM) not in means:
@@ -148,8 +182,9 @@ def normalisation(study: Study, metric: str = RETURN) -> dict[str, tuple[float, 
 def normalized_finals(study: Study, metric: str = RETURN) -> dict[str, dict[str, np.ndarray]]:
     """method -> game -> the seeds' final scores, normalised per game (see `normalisation`)."""
     scales = normalisation(study, metric)
+    at = equal_frames(study, study.finished().method.unique(), metric)
     out: dict[str, dict[str, np.ndarray]] = {}
-    for (env, method), runs in final_values(study, metric).groupby(["env", "method"]):
+    for (env, method), runs in final_values(study, metric, at).groupby(["env", "method"]):
         if env in scales:
             out.setdefault(method, {})[env] = normalize(runs.final.values, *scales[env])
     return out
@@ -166,8 +201,8 @@ def aggregate(study: Study, metric: str = RETURN, reps: int = 2000, seed: int = 
 
 
 def improvement(study: Study, a: str = "idf", b: str = "rf", metric: str = RETURN) -> float:
-    """P(a > b) over the games both ran, on final scores (normalisation does not change it)."""
-    finals = final_values(study, metric)
+    """P(a > b) over the games both ran, on final scores at equal frames (normalisation does not change it)."""
+    finals = final_values(study, metric, equal_frames(study, [a, b], metric))
     per = {m: {env: g.final.values for env, g in finals[finals.method == m].groupby("env")} for m in (a, b)}
     return probability_of_improvement(per[a], per[b])
 

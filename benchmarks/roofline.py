@@ -29,7 +29,9 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-import curiosity  # noqa: E402,F401  (before torch, as run.py)
+from curiosity import process  # noqa: E402
+
+process.configure()  # before torch, as run.py does
 
 COUNT_ENVS = 8  # envs of the rollout whose FLOPs are counted: per agent step, the env count does not matter
 

@@ -34,7 +34,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
-import curiosity  # noqa: E402  (before torch: it sets the allocator's huge pages and malloc mode, as run.py does)
+from curiosity import process  # noqa: E402
+
+process.configure()  # before torch: the allocator's huge pages and malloc mode, as run.py does
 
 RESULTS = Path(__file__).with_name("RESULTS.md")
 
@@ -305,7 +307,7 @@ def main() -> None:
     settings = (f"{env_label(args)}, {args.num_envs} envs x {args.num_steps} steps, {args.epochs} epochs x "
                 f"{args.minibatches} minibatches, {args.threads} torch threads, {args.workers} env workers"
                 f"{f' x {args.lumps} lumps' if args.lumps > 1 else ''}, device {args.device}"
-                f"{', TF32 allowed' if args.tf32 else ''}, malloc {curiosity.MALLOC}")  # fmt: skip
+                f"{', TF32 allowed' if args.tf32 else ''}, malloc {process.MALLOC}")  # fmt: skip
     text = [table(rows)]
     if args.storage:
         s = storage()

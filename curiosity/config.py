@@ -211,6 +211,7 @@ class Config:
 
 
 def register_configs() -> None:
+    """The schema of every key, and the paper's environments as the `paper_env` group, in Hydra's ConfigStore."""
     cs = ConfigStore.instance()
     cs.store(name="base_config", node=Config)
     cs.store(group="schema/env", name="atari", node=AtariConfig)
@@ -220,6 +221,8 @@ def register_configs() -> None:
     cs.store(group="schema/env", name="juggling", node=JugglingConfig)
     cs.store(group="schema/env", name="ant", node=AntConfig)
     cs.store(group="schema/env", name="gym", node=GymConfig)
+    if ATARI48.exists():  # beside conf/, as run.py is; a copy of the package without it has no paper_env group
+        register_paper_envs(cs)
 
 
 # The paper's 54 environments (its Figure 1), each with the settings its appendix gives its family, as
@@ -256,11 +259,6 @@ def register_paper_envs(cs: ConfigStore) -> None:
     for name, (kind, env) in paper_envs().items():
         node = {"defaults": [{"override /env": kind}], "env": env, **PAPER_FAMILY_SETTINGS[kind]}
         cs.store(group="paper_env", name=name, node=node, package="_global_")
-
-
-register_configs()
-if ATARI48.exists():  # beside conf/, as run.py is; a copy of the package without it has no paper_env group
-    register_paper_envs(ConfigStore.instance())
 
 
 def to_plain(cfg: Any) -> dict:

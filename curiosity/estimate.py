@@ -24,7 +24,7 @@ from pathlib import Path
 
 from mlflow import MlflowClient
 
-import curiosity
+from curiosity import process
 from curiosity.config import Config, PolicyKind
 from curiosity.schema import ALWAYS_LOGGED, CORES_TAG, HARDWARE_TAG, MALLOC_TAG, RUN_KEY_TAG
 from curiosity.tracking import sqlite_path
@@ -75,7 +75,7 @@ def job_cost(cfg: Config, uri: str, key: str, state: str) -> JobCost:
         steps = 0
     elif state == "resumable":
         steps = max(0, steps - done_steps(uri, cfg.tracking.experiment, key))
-    speed_key, malloc = settings(cfg), curiosity.MALLOC
+    speed_key, malloc = settings(cfg), process.MALLOC
     cpu = store_speed(uri, cfg.tracking.experiment, speed_key, False, malloc) or table_speed(speed_key, False, malloc)
     gpu = store_speed(uri, cfg.tracking.experiment, speed_key, gpu=True) or table_speed(speed_key, gpu=True)
     return JobCost(steps, cpu, gpu)

@@ -1,7 +1,7 @@
 """How this process allocates memory: huge pages, and (opt-in) freed memory kept for the next minibatch.
 
-An update allocates and frees hundreds of 25-250 MB activations. Two process-wide choices, made when
-`curiosity` is imported (before torch):
+An update allocates and frees hundreds of 25-250 MB activations. Two process-wide choices, made by
+`curiosity.process.configure()` (before torch loads):
 
 Huge pages. PyTorch's CPU allocator backs tensors of 2 MB and more with transparent huge pages when
 THP_MEM_ALLOC_ENABLE is set (pytorch/pytorch#93888), rather than faulting each in 4 KB at a time

@@ -35,7 +35,7 @@ PARENT_TAG = "mlflow.parentRunId"
 ALSO_IN_SWEEP_TAG = "also_in_sweep.{}"
 HARDWARE_TAG = "hardware"  # where a run trained: "cpu", or the GPU's name; dry runs price grids by it
 CORES_TAG = "cores"  # the CPU cores it was given (its torch threads)
-MALLOC_TAG = "malloc"  # curiosity.MALLOC: "retain" when freed memory was kept (faster on CPU, more memory)
+MALLOC_TAG = "malloc"  # curiosity.process.MALLOC: "retain" when freed memory was kept (faster on CPU, more memory)
 
 # -- metrics and artifacts -------------------------------------------------------------------------
 ALWAYS_LOGGED = "perf/sps"  # present at every step: the highest step logged is read from it

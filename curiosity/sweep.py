@@ -37,10 +37,6 @@ log = logging.getLogger(__name__)
 OUTCOME_FILE = "outcome.json"
 PARENT_FILE = "mlflow_parent_run_id"
 
-# ${pid:} in conf/config.yaml's output directories: two launches in the same second (Hydra's
-# default names) must not share one. Cached, and Hydra copies the cache into every job's config.
-OmegaConf.register_new_resolver("pid", os.getpid, use_cache=True, replace=True)
-
 
 def describe(cfg: Config) -> str:
     from curiosity.envs import env_label

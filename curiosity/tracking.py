@@ -56,31 +56,9 @@ from curiosity.schema import (
 
 log = logging.getLogger(__name__)
 
-os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")  # no network here; it costs ~1 s per process
-os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")  # checkpoint and curve downloads
-# MLflow prints "View run ... at: <tracking URI>" straight to stdout, credentials and all; we log the
-# store and run id ourselves (redacted).
-os.environ.setdefault("MLFLOW_SUPPRESS_PRINTING_URL_TO_STDOUT", "true")
 PARENT_RUN_ENV = "CURIOSITY_PARENT_RUN_ID"  # set by the sweep callback: the sweep's parent run
 EXPERIMENT_TAGS = {"mlflow.experimentKind": "custom_model_development"}  # MLflow 3: model training, not GenAI
 LEASE_CONFIRM_S = 0.5  # two launches that write the lease at once both read it back after this; one wins
-
-_record_factory = logging.getLogRecordFactory()
-
-
-def _redacting_factory(*args, **kwargs) -> logging.LogRecord:
-    """Every log record of the process (ours, Hydra's launcher lines, MLflow's) with credentials masked."""
-    record = _record_factory(*args, **kwargs)
-    message = record.getMessage()
-    if record.exc_info:  # the traceback too: an error message may quote the URI
-        message += "\n" + logging.Formatter().formatException(record.exc_info)
-    masked = redact(message)
-    if masked != message:
-        record.msg, record.args, record.exc_info, record.exc_text = masked, None, None, None
-    return record
-
-
-logging.setLogRecordFactory(_redacting_factory)
 
 
 class RunInProgress(RuntimeError):

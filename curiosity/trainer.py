@@ -20,7 +20,7 @@ import torch
 from omegaconf import OmegaConf
 from tqdm import tqdm
 
-import curiosity
+from curiosity import process
 from curiosity.config import Config, PolicyKind, Precision, flatten, to_plain
 from curiosity.cores import available_cores
 from curiosity.envs import action_heads, env_fn, env_label, make_vec_env
@@ -113,7 +113,7 @@ def train(cfg: Config, parent_run_id: str | None = None) -> str:
     hardware = torch.cuda.get_device_name(device) if device.type == "cuda" else device.type
     tags = {"env": label, "env_family": cfg.env.kind, "feat": feat, "agent": cfg.agent.name,
             "scale": cfg.scale.name, "seed": str(cfg.seed), "git_sha": git_sha(), HARDWARE_TAG: hardware,
-            CORES_TAG: str(torch.get_num_threads()), MALLOC_TAG: curiosity.MALLOC}  # fmt: skip
+            CORES_TAG: str(torch.get_num_threads()), MALLOC_TAG: process.MALLOC}  # fmt: skip
     name = f"{label}-{feat if learning else cfg.agent.name}-s{cfg.seed}"
     with Tracker(cfg.tracking, key, name, tags, parent_run_id) as tracker, preemption_signals():
         log.info("MLflow store %s (run %s, run_key %s)", tracker.uri, tracker.run_id, key)

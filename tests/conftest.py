@@ -16,6 +16,8 @@ import pytest
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 
+from curiosity import process
+
 ROOT = Path(__file__).resolve().parent.parent
 CONF = ROOT / "conf"
 
@@ -128,6 +130,7 @@ def run_sweep(name, *overrides, cwd, env=None):
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 # Python's own default: the suite's some 200 subprocesses compile the package once, not once each.
 os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+process.configure()  # as every entry point does first (curiosity/process.py), before torch loads
 
 
 def pytest_configure(config):

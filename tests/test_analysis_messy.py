@@ -27,7 +27,17 @@ def sweep_parent(client, name="grid", params=None, overrides="feat=rf"):
 
 
 def public_run(
-    client, parent, env, seed, values, feat="rf", run_key=None, status="FINISHED", agent="curiosity", steps=STEPS
+    client,
+    parent,
+    env,
+    seed,
+    values,
+    feat="rf",
+    run_key=None,
+    status="FINISHED",
+    agent="curiosity",
+    steps=STEPS,
+    budget=300,
 ):
     """One run as the trainer records it: identity tags, the flattened config, an ext/return_mean history."""
     tags = {"env": env, "feat": feat, "agent": agent, "seed": str(seed), "scale": "smoke",
@@ -35,7 +45,8 @@ def public_run(
             "mlflow.parentRunId": parent.info.run_id}  # fmt: skip
     run = client.create_run(parent.info.experiment_id, run_name=f"{env}-{feat}-s{seed}", tags=tags)
     params = {"env.game": env, "feat.kind": feat, "agent.name": agent, "seed": seed, "scale.name": "smoke",
-              "scale.total_steps": 300, "scale.num_envs": 1, "scale.num_steps": 100, "env.frame_skip": 4}  # fmt: skip
+              "scale.total_steps": budget, "scale.num_envs": 1, "scale.num_steps": 100,
+              "env.frame_skip": 4}  # fmt: skip
     metrics = [Metric(k, v, 0, s) for s, v in zip(steps, values, strict=True) for k, v in {"ext/return_mean": v,
                "perf/sps": 1.0}.items()]  # fmt: skip
     client.log_batch(run.info.run_id, metrics=metrics, params=[Param(k, str(v)) for k, v in params.items()])
@@ -190,3 +201,118 @@ def test_a_return_that_ends_in_nan_is_listed_and_left_out(client, store):
     assert finals.loc["Pong", "seeds"] == 1 and finals.loc["Pong", "mean"] == pytest.approx(
         3.0
     )  # not 90, its last finite
+
+
+def test_a_short_earlier_copy_of_a_cell_never_displaces_its_complete_run(client, store):
+    parent = sweep_parent(client, params={"env.game": "Pong"}, overrides="feat=rf seed=0,1")
+    public_run(client, parent, "Pong", 0, [400.0, 410.0, 420.0])
+    short = public_run(client, parent, "Pong", 1, [300.0, 370.0], steps=[100, 200])  # budget 300: broken
+    complete = public_run(client, parent, "Pong", 1, [300.0, 350.0, 380.0])  # the same cell, re-launched
+    study = load_study(parent.info.run_id, store)
+    finals = tables.final_returns(study).set_index("env")
+    assert finals.loc["Pong", "seeds"] == 2  # the complete copy counts; the short one is not its duplicate
+    assert (finals.loc["Pong", "mean"], finals.loc["Pong", "se"]) == pytest.approx((400.0, 20.0))
+    assert complete in set(study.runs.run_id) and short not in set(study.runs.run_id)
+    assert [i for i in study.issues if short in i] == [
+        f"short run, left out: Pong-rf-s1 ({short}) ends at step 200 of its budget 300"
+    ]  # one reason, and no 'counted once': what is left of the cell is one run
+    assert not [i for i in study.issues if "counted once" in i]
+
+
+def test_copies_that_started_at_the_same_moment_keep_the_one_that_ended_first_and_say_so(client, store):
+    parent = sweep_parent(client, params={"env.game": "Pong"})
+    ids = []
+    for values, end in (([1.0, 2.0, 9.0], 2_000_000), ([1.0, 2.0, 3.0], 1_000_000)):  # the second ends first
+        tags = {"env": "Pong", "feat": "rf", "agent": "curiosity", "seed": "0", "scale": "smoke", "run_key": "same",
+                "sweep": "grid", "mlflow.parentRunId": parent.info.run_id}  # fmt: skip
+        run = client.create_run(parent.info.experiment_id, run_name="Pong-rf-s0", start_time=500_000, tags=tags)
+        steps = [Metric("ext/return_mean", v, 0, s) for s, v in zip(STEPS, values, strict=True)]
+        params = [Param("scale.total_steps", "300"), Param("env.game", "Pong"), Param("feat.kind", "rf")]
+        client.log_batch(run.info.run_id, metrics=steps, params=params)
+        client.set_terminated(run.info.run_id, "FINISHED", end_time=end)
+        ids.append(run.info.run_id)
+    study = load_study(parent.info.run_id, store)
+    assert (
+        f"counted once: Pong/rf seed 0 has 2 finished runs of run_key same; kept {ids[1]} (started at the same "
+        f"moment as another: the one that ended first), left out {ids[0]}" in study.issues
+    )
+    assert tables.final_returns(study).set_index("env").loc["Pong", "mean"] == pytest.approx(3.0)
+
+
+def test_a_return_that_ends_in_nan_has_that_one_reason_and_is_not_called_silent(client, store):
+    parent = sweep_parent(client, params={"env.game": "Pong"}, overrides="feat=rf seed=0,1")
+    steps = [100 * k for k in range(1, 21)]
+    public_run(client, parent, "Pong", 0, [float(k) for k in range(20)], steps=steps)
+    broken = public_run(client, parent, "Pong", 1, [float(k) for k in range(19)] + [float("nan")], steps=steps)
+    study = load_study(parent.info.run_id, store)
+    assert [i for i in study.issues if "Pong-rf-s1" in i] == [
+        f"ext/return_mean ends in NaN, left out: Pong-rf-s1 ({broken})"
+    ]
+    assert not [i for i in study.issues if i.startswith("no episode finished")]
+
+
+def test_a_running_run_whose_lease_is_dead_is_called_stale_and_a_live_one_still_running(client, store):
+    import socket
+    import subprocess
+    import sys
+    import time
+
+    parent = sweep_parent(client, params={"env.game": "Pong,Breakout,Seaquest"})
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    leases = {
+        "Pong": ("node-7:4242:abcd1234", time.time() - 86_400),  # expired a day ago, on another node
+        "Breakout": (f"{socket.gethostname()}:{dead.pid}:abcd1234", time.time() + 60),  # its process is gone
+        "Seaquest": ("node-7:4243:abcd1234", time.time() + 60),  # renewed: still training
+    }
+    ids = {}
+    for env, (holder, expires) in leases.items():
+        ids[env] = public_run(client, parent, env, 0, [1.0, 2.0], steps=[100, 200], status="RUNNING")
+        client.set_tag(ids[env], "lease", holder)
+        client.set_tag(ids[env], "lease_expires", f"{expires:.3f}")
+    study = load_study(parent.info.run_id, store)
+    when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(leases["Pong"][1]))
+    assert (
+        f"stale (lease expired {when}): probably dead; re-launch the sweep to resume it; left out: "
+        f"Pong-rf-s0 ({ids['Pong']})" in study.issues
+    )
+    assert (
+        f"stale (its trainer, pid {dead.pid} on this host, is gone): probably dead; re-launch the sweep to resume "
+        f"it; left out: Breakout-rf-s0 ({ids['Breakout']})" in study.issues
+    )
+    assert f"still running, left out: Seaquest-rf-s0 ({ids['Seaquest']})" in study.issues
+    assert not [i for i in study.issues if "still running" in i and ("Pong" in i or "Breakout" in i)]
+
+
+def test_methods_with_different_budgets_are_compared_at_the_shorter_one(client, store, tmp_path):
+    from analysis.report import build
+
+    parent = sweep_parent(client, params={"env.game": "Pong"}, overrides="feat=rf,idf seed=0 agent=curiosity,random")
+    steps = [10_000, 20_000, 30_000, 40_000]  # rf and idf: 160 k frames; random: 80 k
+    rf = public_run(client, parent, "Pong", 0, [50.0, 90.0, 110.0, 130.0], steps=steps, budget=40_000)
+    public_run(client, parent, "Pong", 0, [40.0, 95.0, 120.0, 150.0], feat="idf", steps=steps[:2] + [25_000, 30_000],
+               budget=30_000)  # fmt: skip
+    public_run(client, parent, "Pong", 0, [100.0, 100.0], agent="random", feat="none", steps=steps[:2], budget=20_000)
+    study = load_study(parent.info.run_id, store)
+    # rf's end (130 at 160 k frames) against random's (100 at 80 k) would be a win; at 80 k it has 90: a loss.
+    detail = tables.compare(study, "rf", tables.RANDOM).set_index("env")
+    assert (detail.loc["Pong", "final_a"], detail.loc["Pong", "final_b"], detail.loc["Pong", "frames"]) == (
+        90.0, 100.0, 80_000
+    )  # fmt: skip
+    wins = tables.win_rates(study).set_index("method")
+    assert (wins.loc["rf", "games"], wins.loc["rf", "wins_end"]) == (1, 0)
+    assert tables.normalized_finals(study) == {}  # at 80 k frames random (100) is the best: no 0-to-1 scale
+    assert "Pong: no method beats the random agent, so no normalised score; left out of the IQM" in study.issues
+    # idf (to 120 k frames) against rf (to 160 k): both at 120 k, where idf has 150 and rf 110.
+    h2h = tables.compare(study, "idf", "rf").set_index("env").loc["Pong"]
+    assert (h2h.final_a, h2h.final_b, h2h.frames) == (150.0, 110.0, 120_000)
+    assert tables.improvement(study, "idf", "rf") == 1.0
+    assert tables.final_returns(study).set_index("method").loc["rf", "mean"] == 130.0  # its own end, not compared
+    assert rf in set(study.runs.run_id)
+    assert (
+        "Pong: budgets differ between methods (idf: 30000, random: 20000, rf: 40000 agent steps): every "
+        "comparison takes each method at the shortest, 80,000 frames" in study.issues
+    )
+    build(study, tmp_path / "out", reps=20)
+    page = (tmp_path / "out" / "report.md").read_text()
+    assert page.count(tables.EQUAL_FRAMES) == 3  # above the win rates, the IQM and IDF vs RF

@@ -8,6 +8,7 @@ import pytest
 from hydra.errors import ConfigCompositionException
 from omegaconf.errors import ValidationError
 
+from curiosity import schema
 from curiosity.config import AgentConfig, Config, ConfigError, Feat
 from curiosity.schema import run_key
 from curiosity.validation import validate
@@ -139,7 +140,7 @@ def test_run_keys_of_earlier_runs_never_change(compose_cfg, overrides, key):
     assert run_key(validate(compose_cfg(list(overrides)))) == key
 
 
-def test_a_new_key_at_its_default_keeps_every_run_key(compose_cfg):
+def test_a_new_key_at_its_default_keeps_every_run_key(compose_cfg, monkeypatch):
     """An option added later (here: a new PPO knob) re-keys a run only when it is set to a non-default value."""
 
     @dataclasses.dataclass
@@ -151,8 +152,11 @@ def test_a_new_key_at_its_default_keeps_every_run_key(compose_cfg):
     assert run_key(newer) == PINNED_RUN_KEYS[("scale=smoke",)]
     changed = dataclasses.replace(newer, agent=dataclasses.replace(newer.agent, target_kl=0.02))
     assert run_key(changed) != run_key(newer)
-    # A key of the frozen set is hashed even at its default: the same rule as before, for old runs.
-    assert run_key(dataclasses.replace(cfg, seed=1)) != run_key(cfg)
+    # A key of the frozen set is hashed even at its default, as before the rule, for old runs: the
+    # default seed is in the pinned key, and out of the frozen set the same config would key otherwise.
+    assert cfg.seed == 0 and "seed" in schema.KEYED_SINCE_V1
+    monkeypatch.setattr(schema, "KEYED_SINCE_V1", schema.KEYED_SINCE_V1 - {"seed"})
+    assert run_key(cfg) != PINNED_RUN_KEYS[("scale=smoke",)]
 
 
 def test_cli_reports_config_errors_cleanly(tmp_path, empty_store):

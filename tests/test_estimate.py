@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 from mlflow import MlflowClient
 
-import curiosity
+from curiosity import process
 from curiosity.estimate import JobCost, Speed, benchmark_rows, grid_cost, job_cost, settings, table_speed
 from curiosity.validation import validate
 from tests.conftest import cli
@@ -125,7 +125,7 @@ def _run(client, experiment_id, cfg, sps, status="FINISHED", hardware="cpu", key
 
 
 def test_finished_runs_of_the_same_settings_price_a_job(store, compose_cfg, monkeypatch):
-    monkeypatch.setattr(curiosity, "MALLOC", "system")  # glibc's heap, whatever CURIOSITY_MALLOC says here
+    monkeypatch.setattr(process, "MALLOC", "system")  # glibc's heap, whatever CURIOSITY_MALLOC says here
     uri = store
     cfg = validate(compose_cfg(["scale=laptop", "feat=rf", f"tracking.uri={uri}"]))
     client = MlflowClient(uri)
@@ -145,7 +145,7 @@ def test_finished_runs_of_the_same_settings_price_a_job(store, compose_cfg, monk
     assert cost.cpu.source == "2 finished runs of these settings in the store (cpu, 2 cores, malloc system)"
     assert cost.gpu.sps == pytest.approx(5000) and "NVIDIA H100" in cost.gpu.source
     assert job_cost(cfg, uri, "abc", "finished").steps == 0
-    monkeypatch.setattr(curiosity, "MALLOC", "retain")  # a process with the kept heap: its own run prices it
+    monkeypatch.setattr(process, "MALLOC", "retain")  # a process with the kept heap: its own run prices it
     assert job_cost(cfg, uri, "abc", "new").cpu.sps == pytest.approx(9000)
     # Another feat has no finished runs here: the benchmark's table prices it.
     idf = validate(compose_cfg(["scale=laptop", "feat=idf", f"tracking.uri={uri}"]))

@@ -9,11 +9,14 @@ import sys
 
 import pytest
 
+from tests.conftest import ROOT
+
 # A 200 MB tensor: how much of it glibc mapped on its own (mallinfo2's hblkhd), and how much of it
 # stays resident once freed (ready for the next minibatch's same-sized block).
 PROBE = """
 import ctypes, json, os
-import curiosity
+from curiosity import process
+process.configure()
 import torch
 
 class Mallinfo2(ctypes.Structure):
@@ -27,7 +30,7 @@ mapped, resident = libc.mallinfo2().hblkhd, rss()
 x = torch.ones(50_000_000)
 mapped = libc.mallinfo2().hblkhd - mapped
 del x
-print(json.dumps({"malloc": curiosity.MALLOC, "mapped": mapped, "kept": rss() - resident,
+print(json.dumps({"malloc": process.MALLOC, "mapped": mapped, "kept": rss() - resident,
                   "huge_pages": os.environ["THP_MEM_ALLOC_ENABLE"]}))
 """
 BLOCK = 200_000_000
@@ -70,8 +73,9 @@ def test_the_users_own_tunables_win_over_retain(env):
     assert got["kept"] < 0.1 * BLOCK, got
 
 
-def test_a_bad_choice_names_the_valid_ones():
+def test_a_bad_choice_names_the_valid_ones_in_one_line_before_anything_runs():
     env = {**os.environ, "CURIOSITY_MALLOC": "jemalloc"}
-    out = subprocess.run([sys.executable, "-c", "import curiosity"], env=env, capture_output=True, text=True)
-    assert out.returncode != 0
-    assert "CURIOSITY_MALLOC='jemalloc' is not one of system, retain" in out.stderr
+    out = subprocess.run([sys.executable, "run.py", "--cfg", "job"], cwd=ROOT, env=env, capture_output=True, text=True)
+    assert out.returncode == 2, out.stderr
+    assert out.stderr.strip() == "CURIOSITY_MALLOC='jemalloc' is not one of system, retain", out.stderr
+    assert not out.stdout

@@ -3,6 +3,7 @@
 import ast
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -29,9 +30,17 @@ def test_mypy_on_the_package_and_the_analysis():
     assert out.returncode == 0, out.stdout[-4000:]
 
 
+def python_files(*sources: str) -> list[Path]:
+    """The .py files of these folders and files (a file names itself: a glob under it finds nothing)."""
+    paths = [ROOT / src for src in sources]
+    return sorted(p for path in paths for p in ([path] if path.is_file() else path.glob("**/*.py")))
+
+
 def test_no_function_outside_the_tests_is_longer_than_a_screen():
+    files = python_files(*(src for src in SOURCES if src != "tests"))
+    assert ROOT / "run.py" in files and ROOT / "curiosity" / "trainer.py" in files
     long = []
-    for path in sorted(p for src in SOURCES if src != "tests" for p in (ROOT / src).glob("**/*.py")):
+    for path in files:
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
                 lines = node.end_lineno - node.lineno + 1

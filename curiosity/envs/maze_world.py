@@ -17,11 +17,14 @@ import io
 import os
 from pathlib import Path
 
-# Render through EGL without a display (Mesa's llvmpipe on a CPU machine) unless one is there.
-if not os.environ.get("DISPLAY"):
-    os.environ.setdefault("PYGLET_HEADLESS", "1")
+import pyglet
 
-import miniworld  # noqa: E402 (after the headless switch)
+# Without a display, pyglet renders through EGL (Mesa's llvmpipe on a CPU machine): an option it reads
+# when its other modules load, below. A user's own PYGLET_HEADLESS (pyglet reads it itself) wins.
+if not os.environ.get("DISPLAY") and "PYGLET_HEADLESS" not in os.environ:
+    pyglet.options["headless"] = True
+
+import miniworld  # noqa: E402 (after pyglet's options)
 import numpy as np  # noqa: E402
 from gymnasium import spaces  # noqa: E402
 from miniworld.entity import Box, ImageFrame  # noqa: E402
