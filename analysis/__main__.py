@@ -10,9 +10,14 @@ import argparse
 import logging
 from pathlib import Path
 
+from mlflow.exceptions import MlflowException
+
 from analysis.load import load_study
 from analysis.report import build, log_to_parents
+from analysis.status import cell_states, report
+from analysis.store import open_store
 from curiosity import process
+from curiosity.schema import redact
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -22,22 +27,31 @@ def main(argv: list[str] | None = None) -> int:
         nargs="+",
         help="sweep names (their parent runs' `sweep` tag), parent run ids or experiments; several are pooled",
     )
-    parser.add_argument("--out", type=Path, required=True, help="folder for the tables, figures and report.md")
+    parser.add_argument("--out", type=Path, help="folder for the tables, figures and report.md")
+    parser.add_argument("--status", action="store_true", help="where each sweep stands, cell by cell; writes nothing")
     parser.add_argument(
         "--tracking-uri", default=None, help="default: $MLFLOW_TRACKING_URI, else sqlite:///<cwd>/mlflow.db"
     )
     parser.add_argument("--filter", default=None, help="an MLflow filter string, e.g. \"tags.env = 'Pong'\"")
     parser.add_argument("--cache", type=Path, default=Path(".cache/analysis"), help="Parquet cache of curves")
     parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples for confidence intervals")
+    parser.add_argument("--pdf", action="store_true", help="also write each figure as a PDF (for a paper)")
     parser.add_argument("--no-log", action="store_true", help="do not log the results to the sweep's parent run")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     process.configure()  # MLflow's environment and masked log records, as for training
 
-    study = load_study(args.targets, args.tracking_uri, args.cache, args.filter)
+    if args.out is None and not args.status:
+        parser.error("--out is required (but for --status)")
+    try:
+        if args.status:
+            return status(args.targets, args.tracking_uri)
+        study = load_study(args.targets, args.tracking_uri, args.cache, args.filter)
+    except MlflowException as err:  # the store refused (a file store MLflow 3 will not open, a bad --filter)
+        raise SystemExit(f"MLflow: {redact(err.message.strip().splitlines()[0])}") from None
     if study.runs.empty:
         raise SystemExit(f"{study.name}: no runs in {study.uri}{' match --filter' if args.filter else ' yet'}")
-    paths = build(study, args.out, reps=args.reps)
+    paths = build(study, args.out, reps=args.reps, pdf=args.pdf)
     print(f"{study.name}: {len(study.runs)} runs ({len(study.finished())} finished) from {study.uri}")
     for issue in study.issues:
         print(f"  ! {issue}")
@@ -50,6 +64,13 @@ def main(argv: list[str] | None = None) -> int:
             print(f"logged to parent run {parent} (artifacts: analysis/)")
         if not logged:
             print("not a sweep: nothing logged to MLflow (no parent run)")
+    return 0
+
+
+def status(targets: list[str], uri: str | None) -> int:
+    client = open_store(uri)
+    for target in targets:
+        print("\n".join(report(*cell_states(client, target))))
     return 0
 
 

@@ -22,7 +22,7 @@ import numpy as np  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from analysis.load import Study  # noqa: E402
-from analysis.stats import aligned, frame_grid, iqm, mean_se, normalize, stratified_bootstrap_ci  # noqa: E402
+from analysis.stats import grid_of, iqm, mean_se, normalize, on_grid, stratified_bootstrap_ci  # noqa: E402
 from analysis.tables import RANDOM, RETURN, normalisation  # noqa: E402
 
 COLORS = {"pixels": "tab:green", "rf": "tab:blue", "idf": "tab:orange", "vae": "tab:purple",
@@ -40,12 +40,24 @@ def _methods(study: Study, methods: list[str] | None) -> list[str]:
     return chosen
 
 
-def _style(method: str, used: dict[str, int]) -> dict:
-    """The base method's colour; variants of it (rf from 1-1, rf (scale.num_envs=2048)) get other dashes."""
-    base = method.split(" ")[0]
-    k = used.get(base, 0)
-    used[base] = k + 1
-    return {"color": COLORS.get(base), "linestyle": ["-", "--", ":", "-."][k % 4]}
+DASHES = ["-", "--", ":", "-.", (0, (5, 1)), (0, (3, 1, 1, 1, 1, 1))]
+SPARE_COLORS = ["tab:olive", "tab:cyan", "tab:pink", "black", "gold", "navy", "teal", "maroon"]
+
+
+def _styles(methods: list[str]) -> dict[str, dict]:
+    """One colour and dash per method, for the whole figure (so a method looks the same on every panel):
+    the base method's colour, with another dash for each variant of it (rf from 1-1, rf
+    (scale.num_envs=2048)); spare colours for methods without one, or past DASHES' variants."""
+    styles: dict[str, dict] = {}
+    spare = iter(SPARE_COLORS * (1 + len(methods) // len(SPARE_COLORS)))
+    variants: dict[str, int] = {}
+    for method in methods:
+        base = method.split(" ")[0]
+        k = variants.get(base, 0)
+        variants[base] = k + 1
+        color = COLORS.get(base) if k < len(DASHES) else None
+        styles[method] = {"color": color or next(spare), "linestyle": DASHES[k % len(DASHES)]}
+    return styles
 
 
 def _grid(n: int) -> tuple[int, int]:
@@ -100,24 +112,22 @@ def panels(study: Study, metric: str = RETURN, methods: list[str] | None = None,
     runs = study.finished()
     methods = _methods(study, methods)
     envs = sorted(runs[runs.method.isin(methods)].env.unique())
-    curves = study.curves[study.curves.metric == metric]
-    if x != "frames":
-        curves = curves.drop(columns="frames").rename(columns={x: "frames"})  # the grid works on 'frames'
-    envs = [e for e in envs if curves.run_id.isin(runs[runs.env == e].run_id).any()]
+    drawn = study.by_run(metric, x)  # a run without a point of this metric is neither drawn nor counted
+    envs = [e for e in envs if runs[runs.env == e].run_id.isin(drawn).any()]
     if not envs:
         return None
     rows, cols = _grid(len(envs))
     fig, axes = plt.subplots(rows, cols, figsize=(3.4 * cols, 2.6 * rows), squeeze=False)
+    styles = _styles(methods)
     for ax, env in zip(axes.flat, envs, strict=False):  # the grid may have spare axes
-        used: dict[str, int] = {}
         for method in methods:
-            ids = runs[(runs.env == env) & (runs.method == method)].run_id.tolist()
-            if not curves.run_id.isin(ids).any():
+            ids = [i for i in runs[(runs.env == env) & (runs.method == method)].run_id if i in drawn]
+            if not ids:
                 continue
-            grid = frame_grid(curves, ids, points)
-            mean, se, n = mean_se(aligned(curves, ids, metric, grid))
+            grid = grid_of(drawn, ids, points)
+            mean, se, n = mean_se(on_grid(drawn, ids, grid))
             label = f"{method} (n={len(ids)})"
-            _plot_mean(ax, grid / XSCALE.get(x, 1.0), mean, se, n, label, _style(method, used))
+            _plot_mean(ax, grid / XSCALE.get(x, 1.0), mean, se, n, label, styles[method])
         ax.set_title(env, fontsize=10)
         _axes_style(ax, x, metric)
     for ax in axes.flat[len(envs) :]:
@@ -138,10 +148,23 @@ def panels(study: Study, metric: str = RETURN, methods: list[str] | None = None,
         frameon=False,
         fontsize=8,
     )
-    title = f"{display_name(study)}: {LABELS.get(metric, metric)} (mean ± s.e. over seeds)"
-    fig.suptitle("\n".join(textwrap.wrap(title, width=int(38 * cols))), fontsize=11)  # never wider than the figure
-    fig.tight_layout(rect=(0, 0.04 + 0.03 * math.ceil(len(by_label) / 4), 1, 0.96))
+    title = textwrap.wrap(f"{display_name(study)}: {LABELS.get(metric, metric)} (mean ± s.e. over seeds)",
+                          width=int(38 * cols))  # fmt: skip
+    fig.suptitle("\n".join(title), fontsize=11)  # never wider than the figure
+    _margins(fig, title_lines=len(title), legend_rows=math.ceil(len(by_label) / 4))
     return fig
+
+
+def _margins(fig, title_lines: int, legend_rows: int) -> None:
+    """Room for the title above, the legend below and each panel's title and labels, in inches, as
+    tight_layout would leave it, without its measuring pass (seconds on a figure of 54 panels)."""
+    width, height = fig.get_size_inches()
+    rows, cols = fig.axes[0].get_subplotspec().get_gridspec().get_geometry()
+    top, bottom = 0.45 + 0.25 * title_lines, 0.5 + 0.22 * legend_rows  # the panel's title and the suptitle
+    panel_w = (width - 0.55 - 0.15 - 0.6 * (cols - 1)) / cols
+    panel_h = (height - top - bottom - 0.8 * (rows - 1)) / rows
+    fig.subplots_adjust(left=0.55 / width, right=1 - 0.15 / width, top=1 - top / height, bottom=bottom / height,
+                        wspace=0.6 / panel_w, hspace=0.8 / panel_h)  # fmt: skip
 
 
 def iqm_curves(study: Study, metric: str = RETURN, points: int = 40, reps: int = 500, seed: int = 0):
@@ -156,16 +179,17 @@ def iqm_curves(study: Study, metric: str = RETURN, points: int = 40, reps: int =
     methods = [m for m in _methods(study, None) if m != RANDOM]
     if not envs or not methods:
         return None
-    curves = study.curves[study.curves.metric == metric]
-    grid = frame_grid(curves, runs[runs.env.isin(envs)].run_id.tolist(), points)
+    drawn = study.by_run(metric)
+    grid = grid_of(drawn, runs[runs.env.isin(envs)].run_id.tolist(), points)
     fig, ax = plt.subplots(figsize=(5, 3.4))
-    used: dict[str, int] = {}
+    styles = _styles(methods)
     for method in methods:
-        per_game = {}
+        per_game, count = {}, 0
         for env in envs:
-            ids = runs[(runs.env == env) & (runs.method == method)].run_id.tolist()
+            ids = [i for i in runs[(runs.env == env) & (runs.method == method)].run_id if i in drawn]
             if ids:
-                per_game[env] = normalize(aligned(curves, ids, metric, grid), *scales[env])  # (seeds, points)
+                per_game[env] = normalize(on_grid(drawn, ids, grid), *scales[env])  # (seeds, points)
+                count += len(ids)
         if not per_game:
             continue
         point, low, high = np.full(len(grid), np.nan), np.full(len(grid), np.nan), np.full(len(grid), np.nan)
@@ -174,9 +198,10 @@ def iqm_curves(study: Study, metric: str = RETURN, points: int = 40, reps: int =
             scores = {g: s for g, s in scores.items() if len(s)}
             if scores:
                 point[j], low[j], high[j] = stratified_bootstrap_ci(scores, iqm, reps=reps, seed=seed)
-        style = _style(method, used)
-        ax.plot(grid / XSCALE["frames"], point, label=method, **style)
-        ax.fill_between(grid / XSCALE["frames"], low, high, color=style["color"], alpha=0.25, lw=0)
+        games = len(per_game)
+        label = f"{method} ({games} game{'s' * (games != 1)}, {count} run{'s' * (count != 1)})"
+        ax.plot(grid / XSCALE["frames"], point, label=label, **styles[method])
+        ax.fill_between(grid / XSCALE["frames"], low, high, color=styles[method]["color"], alpha=0.25, lw=0)
     _axes_style(ax, "frames", metric)
     ax.set_ylabel("IQM normalised score", fontsize=8)
     title = f"{display_name(study)}: IQM over {len(envs)} games (95% CI)"

@@ -19,12 +19,15 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from urllib.parse import unquote, urlsplit
 
+import numpy as np
 import pandas as pd
 from mlflow import MlflowClient
 from mlflow.entities import Run
 from mlflow.exceptions import MlflowException
 
+from analysis.store import open_store, quoted
 from curiosity.schema import (
     ALSO_IN_SWEEP_TAG,
     CHECKPOINT_TAG,
@@ -32,6 +35,7 @@ from curiosity.schema import (
     CURVE_INDEX,
     LEASE_EXPIRES_TAG,
     LEASE_TAG,
+    STOP_REASON_TAG,
     VOLATILE_KEYS,
     TrackingConfig,
     tracking_uri,
@@ -55,9 +59,20 @@ class Study:
     issues: list[str] = field(default_factory=list)
     parent_run_ids: list[str] = field(default_factory=list)  # the sweeps' parent runs (none for an experiment)
     uri: str = ""
+    _by_run: dict = field(default_factory=dict, repr=False)
 
     def finished(self) -> pd.DataFrame:
         return self.runs[self.runs.status == "FINISHED"]
+
+    def by_run(self, metric: str, x: str = "frames") -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """run id -> (x, value) arrays of `metric`, sorted by x: split once, then every table and figure
+        looks a run up instead of searching the study's curves (seconds on a 648-run study)."""
+        if (metric, x) not in self._by_run:
+            sel = self.curves[self.curves.metric == metric].sort_values(["run_id", x], kind="stable")
+            self._by_run[metric, x] = {
+                run: (g[x].to_numpy(float), g.value.to_numpy(float)) for run, g in sel.groupby("run_id", sort=False)
+            }
+        return self._by_run[metric, x]
 
 
 def method_of(agent: str, feat: str, init_from: str | None = None) -> str:
@@ -85,9 +100,9 @@ def resolve_target(client: MlflowClient, target: str) -> tuple[list[Run], str, R
         runs = client.search_runs(ids, f"tags.mlflow.parentRunId = '{target}'", max_results=50000)
         return runs + _shared_runs(client, ids, [target]), parent.data.tags.get("sweep", target), parent
     if ids:
-        parents = client.search_runs(ids, f"tags.sweep = '{target}' and tags.is_sweep = 'true'")
+        parents = client.search_runs(ids, f"tags.sweep = {quoted(target)} and tags.is_sweep = 'true'")
         if parents:
-            runs = client.search_runs(ids, f"tags.sweep = '{target}'", max_results=50000)
+            runs = client.search_runs(ids, f"tags.sweep = {quoted(target)}", max_results=50000)
             runs += _shared_runs(client, ids, [p.info.run_id for p in parents])
             return [r for r in runs if r.data.tags.get("is_sweep") != "true"], target, parents[0]
     experiment = client.get_experiment_by_name(target)
@@ -183,6 +198,7 @@ def run_row(run: Run) -> dict:
         "start_time": run.info.start_time,
         "end_time": run.info.end_time,
         "error": tags.get("error", ""),
+        "stop_reason": tags.get(STOP_REASON_TAG, ""),
         "lease": tags.get(LEASE_TAG, ""),
         "lease_expires": float(tags.get(LEASE_EXPIRES_TAG) or "nan"),
     }
@@ -196,14 +212,34 @@ def _cache_key(run: Run) -> str:
     return f"{run.info.run_id}-{hashlib.sha256(stamp.encode()).hexdigest()[:10]}.parquet"
 
 
+def load_curves(client: MlflowClient, runs: list[Run], cache: Path | None) -> pd.DataFrame:
+    """The runs' curves in one long frame. Cached per run, and once more as one file for this very set
+    of runs (each at its last update), so that analysing the same study again reads one file, not
+    one per run."""
+    if not runs:
+        return pd.DataFrame(columns=["run_id", *CURVE_INDEX, "metric", "value"])
+    keys = "\n".join(sorted(_cache_key(r) for r in runs))
+    together = cache / f"study-{hashlib.sha256(keys.encode()).hexdigest()[:16]}.parquet" if cache else None
+    if together is not None and together.exists():
+        return pd.read_parquet(together)
+    curves = pd.concat([load_curve(client, r, cache) for r in runs], ignore_index=True)
+    if together is not None:
+        curves.to_parquet(together, index=False)
+    return curves
+
+
 def load_curve(client: MlflowClient, run: Run, cache: Path | None) -> pd.DataFrame:
     """The run's curve as a long frame (NaN points kept), from the cache, the CSV artifact, or the metric history."""
     path = cache / _cache_key(run) if cache else None
     if path is not None and path.exists():
         return pd.read_parquet(path)
+    local = _local_artifact(run, CURVE_ARTIFACT)
     try:
-        with tempfile.TemporaryDirectory() as tmp:
-            wide = pd.read_csv(client.download_artifacts(run.info.run_id, CURVE_ARTIFACT, tmp))
+        if local is not None and local.is_file():
+            wide = pd.read_csv(local)
+        else:
+            with tempfile.TemporaryDirectory() as tmp:
+                wide = pd.read_csv(client.download_artifacts(run.info.run_id, CURVE_ARTIFACT, tmp))
     except Exception:  # older runs, or a run killed before its first checkpoint: use the metric history
         wide = _curve_from_history(client, run)
     # The large-batch figure's x axis: optimiser steps = updates x epochs x minibatches.
@@ -218,6 +254,13 @@ def load_curve(client: MlflowClient, run: Run, cache: Path | None) -> pd.DataFra
         path.parent.mkdir(parents=True, exist_ok=True)
         long.to_parquet(path, index=False)
     return long
+
+
+def _local_artifact(run: Run, path: str) -> Path | None:
+    """Where the artifact lies when the run's artifacts are on this machine's disk: read in place,
+    since a download through MLflow's client costs ~80 ms a run (a minute for a 648-run study)."""
+    where = urlsplit(run.info.artifact_uri or "")
+    return Path(unquote(where.path)) / path if where.scheme in ("", "file") and where.path else None
 
 
 def _curve_from_history(client: MlflowClient, run: Run) -> pd.DataFrame:
@@ -263,7 +306,8 @@ def _same(param: str | None, value: str) -> bool:
         return param.lower() == value.lower()
 
 
-def _matches(row: dict, cell: dict[str, str]) -> bool:
+def matches(row: dict, cell: dict[str, str]) -> bool:
+    """Does the run (a run_row) fill this cell of a sweep's grid (param -> value)?"""
     # A random agent ignores feat (its run_key leaves it out), so any feat cell matches it.
     random = row.get("config.agent.name") == "random"
     return all(_same(row.get(f"config.{k}"), v) for k, v in cell.items() if not (random and k.startswith("feat.")))
@@ -281,20 +325,24 @@ def missing_cells(runs: pd.DataFrame, parents: list[Run]) -> list[str]:
     for parent in parents:
         mine = parent.info.run_id
         sweep = rows if len(parents) == 1 else [r for r in rows if mine in _sweeps_of(r)]
-        missing = [c for c in expected_cells(parent) if not any(_matches(r, c) for r in sweep)]
+        missing = [c for c in expected_cells(parent) if not any(matches(r, c) for r in sweep)]
         for cell in missing:
             issues.append("missing cell (no run): " + " ".join(f"{k}={v}" for k, v in cell.items()))
     return issues
 
 
 def _pid_alive(pid: int) -> bool:
+    """Is the process there, and not a zombie (a killed trainer its dead launcher's successor has not reaped yet)?"""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:
         return True
-    return True
+    try:  # Linux: the state is the field after the command's closing parenthesis
+        return Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True
 
 
 def stale(row, now: float | None = None) -> str | None:
@@ -347,15 +395,16 @@ def _differing_config(group: pd.DataFrame) -> list[str]:
 
 
 def separate_settings(runs: pd.DataFrame) -> pd.DataFrame:
-    """Never average runs whose settings differ: within an (env, method), label each run by the config
-    values that differ, e.g. 'rf (scale.num_envs=128)' and 'rf (scale.num_envs=2048)'."""
+    """Never average runs whose settings differ: label each run of a method by the config values that
+    differ between its runs of one env, e.g. 'rf (scale.num_envs=128)' and 'rf (scale.num_envs=2048)';
+    on every env alike, so one setting has one name (and one line style) throughout."""
     runs = runs.copy()
-    for _, group in runs.groupby(["env", "method"]):
-        if group.setting.nunique() > 1:
-            keys = _differing_config(group)
-            for i, row in group.iterrows():
-                values = ", ".join(f"{k}={row[f'config.{k}']}" for k in keys)
-                runs.loc[i, "method"] = f"{row.method} ({values})"
+    for method, group in runs.groupby("method"):
+        keys = sorted({k for _, one_env in group.groupby("env") if one_env.setting.nunique() > 1
+                       for k in _differing_config(one_env)})  # fmt: skip
+        for i, row in group.iterrows() if keys else ():
+            values = ", ".join(f"{k}={row['config.' + k]}" for k in keys)
+            runs.loc[i, "method"] = f"{method} ({values})"
     return runs
 
 
@@ -368,7 +417,7 @@ def load_study(
     sweep's grid is checked for missing cells.
     """
     uri = uri or tracking_uri(TrackingConfig())
-    client = MlflowClient(uri)
+    client = open_store(uri)
     targets = [target] if isinstance(target, str) else list(target)
     resolved = [resolve_target(client, t) for t in targets]
     found = list({run.info.run_id: run for runs, _, _ in resolved for run in runs}.values())  # targets may overlap
@@ -388,9 +437,7 @@ def load_study(
     runs = pd.DataFrame([run_row(r) for r in found], columns=None if found else list(RUN_COLUMNS))
     issues = ([] if found else [f"no runs in {name}"]) + issues + check(runs)
     runs = separate_settings(runs)
-    curves = [load_curve(client, r, cache) for r in found if r.info.status == "FINISHED"]
-    empty = pd.DataFrame(columns=["run_id", *CURVE_INDEX, "metric", "value"])
-    curves_df = pd.concat(curves, ignore_index=True) if curves else empty
+    curves_df = load_curves(client, [r for r in found if r.info.status == "FINISHED"], cache)
     # Broken runs leave first, so that of two copies of a cell the complete one is what counts.
     runs, broken = drop_broken_runs(runs, curves_df)
     runs, duplicates = count_once(runs)

@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import multiprocessing
+import os
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import matplotlib.pyplot as plt
+import numpy as np
 import pandas as pd
 from mlflow import MlflowClient
 
@@ -24,12 +29,24 @@ def _table(out: Path, name: str, df: pd.DataFrame, md: str) -> tuple[str, str]:
     return name, md
 
 
-def build(study: Study, out: Path, reps: int = 2000) -> dict[str, list[Path]]:
-    """Write the tables (CSV + Markdown), the figures (PNG + PDF) and report.md into `out`."""
+def build(study: Study, out: Path, reps: int = 2000, pdf: bool = False) -> dict[str, list[Path]]:
+    """Write the tables (CSV + Markdown), the figures (PNG, and PDF if asked) and report.md into `out`."""
     out.mkdir(parents=True, exist_ok=True)
+    with _drawing(study, out, pdf) as drawn:
+        sections = _tables(study, out, reps)  # while the figures draw
+        figures = [(spec.name, spec.caption) for spec, done in zip(FIGURES, drawn(), strict=True) if done]
+    (out / "report.md").write_text(_page(study, sections, figures, pdf))
+    return {
+        "tables": sorted(out.glob("*.csv")),
+        "figures": sorted(out.glob("*.png")) + sorted(out.glob("*.pdf")),
+        "report": [out / "report.md"],
+    }
+
+
+def _tables(study: Study, out: Path, reps: int) -> list[tuple[str, str]]:
+    """Each table as CSV and Markdown in `out`; (name, Markdown) for the report page."""
     methods = set(study.finished().method)
     sections: list[tuple[str, str]] = []
-
     finals = tables.final_returns(study)
     sections.append(_table(out, "final_returns", finals, tables.by_game_md(finals)))
     if tables.RANDOM in methods and methods - {tables.RANDOM}:
@@ -52,23 +69,46 @@ def build(study: Study, out: Path, reps: int = 2000) -> dict[str, list[Path]]:
         ext = tables.extrinsic_vs_intrinsic(study)
         md = tables.by_game_md(ext, SPARSE_LABELS) + _paper_sparse(study, ext)
         sections.append(_table(out, "extrinsic_vs_intrinsic", ext, f"{tables.EQUAL_FRAMES}\n\n{md}"))
+    return sections
 
-    figures = []
-    for spec in FIGURES:
-        fig = spec.draw(study, **spec.kwargs) if spec.when(study) else None
-        if fig is None:
-            continue
-        for ext in ("png", "pdf"):
-            fig.savefig(out / f"{spec.name}.{ext}", dpi=120)
-        plt.close(fig)
-        figures.append((spec.name, spec.caption))
 
-    (out / "report.md").write_text(_page(study, sections, figures))
-    return {
-        "tables": sorted(out.glob("*.csv")),
-        "figures": sorted(out.glob("*.png")) + sorted(out.glob("*.pdf")),
-        "report": [out / "report.md"],
-    }
+@contextlib.contextmanager
+def _drawing(study: Study, out: Path, pdf: bool) -> Iterator[Callable[[], list[bool]]]:
+    """Draws and saves every figure the study calls for; yields the wait for which were drawn. With
+    cores to spare, in forked processes that start at once (each inherits the study: nothing is
+    pickled), since a 54-panel figure takes seconds to draw and as many to save, and the tables are
+    computed meanwhile."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    if cores < 2 or "fork" not in multiprocessing.get_all_start_methods():
+        yield lambda: [_draw(study, out, pdf, i) for i in range(len(FIGURES))]
+        return
+    with multiprocessing.get_context("fork").Pool(min(cores, 4), _adopt, (study, out, pdf)) as pool:
+        yield pool.map_async(_draw_in_worker, range(len(FIGURES)), chunksize=1).get
+
+
+_WORKER: tuple[Study, Path, bool] | None = None  # a drawing process's study, folder and PDF choice, from its parent
+
+
+def _adopt(study: Study, out: Path, pdf: bool) -> None:
+    global _WORKER
+    _WORKER = (study, out, pdf)
+
+
+def _draw_in_worker(index: int) -> bool:
+    assert _WORKER is not None
+    study, out, pdf = _WORKER
+    return _draw(study, out, pdf, index)
+
+
+def _draw(study: Study, out: Path, pdf: bool, index: int) -> bool:
+    spec = FIGURES[index]
+    fig = spec.draw(study, **spec.kwargs) if spec.when(study) else None
+    if fig is None:
+        return False
+    for ext in ("png", "pdf") if pdf else ("png",):  # a PDF of a 54-panel figure costs as much as drawing it
+        fig.savefig(out / f"{spec.name}.{ext}", dpi=120)
+    plt.close(fig)
+    return True
 
 
 def _budget(study: Study) -> str:
@@ -82,28 +122,25 @@ def _budget(study: Study) -> str:
 
 
 def _paper_win_rates(study: Study, wins: pd.DataFrame) -> str:
-    lines = [f"\nThe paper ({paper.WIN_RATES_BUDGET}) beside ours ({_budget(study)}):\n",
-             "| method | paper: most of training | ours | paper: at the end | ours |",
-             "|---|---|---|---|---|"]  # fmt: skip
     ours = wins.set_index("method")
-    for method, published in paper.WIN_RATES.items():
-        if method in ours.index:
-            row = ours.loc[method]
-            lines.append(f"| {method} | {published['most']:.0%} | {row.win_rate_most:.0%} | "
-                         f"{published['end']:.0%} | {row.win_rate_end:.0%} |")  # fmt: skip
-    return "\n".join(lines) + "\n" if len(lines) > 3 else ""
+    rows = [[m, f"{p['most']:.0%}", f"{ours.win_rate_most[m]:.0%}", f"{p['end']:.0%}", f"{ours.win_rate_end[m]:.0%}"]
+            for m, p in paper.WIN_RATES.items() if m in ours.index]  # fmt: skip
+    if not rows:
+        return ""
+    view = pd.DataFrame(rows, columns=["method", "paper: most of training", "ours", "paper: at the end", "ours"])
+    return f"\nThe paper ({paper.WIN_RATES_BUDGET}) beside ours ({_budget(study)}):\n\n" + tables.markdown(view)
 
 
 def _paper_sparse(study: Study, ext: pd.DataFrame) -> str:
     games = [g for g in sorted(set(ext.env)) if any(g in paper.SPARSE[m] for m in paper.SPARSE)]
     if not games:
         return ""
-    lines = [f"\nThe paper ({paper.SPARSE_BUDGET}) beside ours ({_budget(study)}):\n",
-             "| | " + " | ".join(games) + " |", "|---|" + "---|" * len(games)]  # fmt: skip
-    for method, label in SPARSE_LABELS.items():
-        cells = [tables.fmt(*paper.SPARSE[method][g]) if g in paper.SPARSE[method] else "–" for g in games]
-        lines.append(f"| {label} (paper) | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+    cells = pd.DataFrame(
+        [{"env": g, "method": f"{label} (paper)", "cell": tables.fmt(*paper.SPARSE[m].get(g, (np.nan,)))}
+         for m, label in SPARSE_LABELS.items() for g in games]
+    )  # fmt: skip
+    table = tables.by_game(cells, [f"{label} (paper)" for label in SPARSE_LABELS.values()], "cell")
+    return f"\nThe paper ({paper.SPARSE_BUDGET}) beside ours ({_budget(study)}):\n\n" + table
 
 
 TITLES = {
@@ -115,17 +152,18 @@ TITLES = {
 }
 
 
-def _page(study: Study, sections, figures) -> str:
+def _page(study: Study, sections, figures, pdf: bool) -> str:
     runs = study.runs
     counts = ", ".join(f"{n} {s.lower()}" for s, n in runs.status.value_counts().items()) if len(runs) else "none"
     parents = ", ".join(f"`{p}`" for p in study.parent_run_ids)
-    lines = [f"# {study.name}", "", f"Source: `{study.uri}`" + (f", parent runs {parents}" if parents else ""), "",
+    source = f"Source: `{study.uri}`" + (f", parent runs {parents}" if parents else "")
+    lines = [f"# {tables.escape(study.name)}", "", source, "",
              f"Runs: {len(runs)} ({counts}). Tables and figures use finished runs only.", ""]  # fmt: skip
-    lines += ["## Issues", ""] + ([f"- {i}" for i in study.issues] or ["- none"]) + [""]
+    lines += ["## Issues", ""] + ([f"- {tables.escape(i)}" for i in study.issues] or ["- none"]) + [""]
     for name, md in sections:
         lines += [f"## {TITLES.get(name, name)}", "", md, f"([{name}.csv]({name}.csv))", ""]
     for name, caption in figures:
-        lines += [f"## {caption}", "", f"![{name}]({name}.png)", "", f"([PDF]({name}.pdf))", ""]
+        lines += [f"## {caption}", "", f"![{name}]({name}.png)", ""] + ([f"([PDF]({name}.pdf))", ""] if pdf else [])
     return "\n".join(lines)
 
 

@@ -22,6 +22,12 @@ def frame_grid(curves: pd.DataFrame, runs: list[str], points: int = 100) -> np.n
     return np.linspace(0.0, float(ends.min()), points)
 
 
+def grid_of(by_run: dict, runs: list[str], points: int = 100) -> np.ndarray:
+    """frame_grid of curves split by run (analysis.load.Study.by_run)."""
+    ends = [by_run[r][0][-1] for r in runs if r in by_run and len(by_run[r][0])]
+    return np.linspace(0.0, float(min(ends)), points) if ends else np.array([])
+
+
 def interpolate(frames: np.ndarray, values: np.ndarray, grid: np.ndarray) -> np.ndarray:
     """Linear interpolation of a curve onto `grid`; NaN outside the curve's first and last frames."""
     frames, values = np.asarray(frames, float), np.asarray(values, float)
@@ -37,11 +43,14 @@ def interpolate(frames: np.ndarray, values: np.ndarray, grid: np.ndarray) -> np.
 def aligned(curves: pd.DataFrame, runs: list[str], metric: str, grid: np.ndarray) -> np.ndarray:
     """(len(runs), len(grid)) values of `metric` for each run on the grid."""
     sel = curves[(curves.metric == metric) & curves.run_id.isin(runs)]
-    by_run = {rid: g for rid, g in sel.groupby("run_id")}
-    return np.stack(
-        [interpolate(by_run[r].frames.values, by_run[r].value.values, grid) if r in by_run
-         else np.full(len(grid), np.nan) for r in runs]
-    ) if runs else np.empty((0, len(grid)))  # fmt: skip
+    return on_grid({rid: (g.frames.values, g.value.values) for rid, g in sel.groupby("run_id")}, runs, grid)
+
+
+def on_grid(by_run: dict, runs: list[str], grid: np.ndarray) -> np.ndarray:
+    """aligned() of curves split by run (analysis.load.Study.by_run): a run without a curve is all NaN."""
+    empty = (np.array([]), np.array([]))
+    curves = [by_run.get(r, empty) for r in runs]
+    return np.stack([interpolate(x, v, grid) for x, v in curves]) if runs else np.empty((0, len(grid)))
 
 
 def mean_se(values: np.ndarray, axis: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -61,12 +70,15 @@ def mean_se(values: np.ndarray, axis: int = 0) -> tuple[np.ndarray, np.ndarray, 
     return mean, se, n
 
 
-def iqm(x: np.ndarray) -> float:
+def iqm(x: np.ndarray, axis: int | None = None):
     """Interquartile mean: the mean of the middle 50% after dropping floor(n/4) values at each end
-    (scipy.stats.trim_mean(x, 0.25), which rliable's aggregate_iqm uses), over all runs x games."""
-    x = np.sort(np.asarray(x, float).ravel())
-    k = int(0.25 * len(x))
-    return float(np.mean(x[k : len(x) - k]))
+    (scipy.stats.trim_mean(x, 0.25), which rliable's aggregate_iqm uses), over all runs x games; with
+    `axis`, of each slice along it (every bootstrap resample at once)."""
+    x = np.sort(np.asarray(x, float).ravel() if axis is None else np.moveaxis(np.asarray(x, float), axis, -1), -1)
+    n = x.shape[-1]
+    k = int(0.25 * n)
+    out = np.mean(x[..., k : n - k], axis=-1)
+    return float(out) if axis is None else out
 
 
 def stratified_bootstrap_ci(
@@ -75,14 +87,21 @@ def stratified_bootstrap_ci(
     """(point, low, high) of `statistic` over all runs of all games; runs are resampled within each game.
 
     `scores` maps game -> 1-D array of that game's run scores (its seeds), as rliable's
-    StratifiedBootstrap does; the interval is the percentile interval of `size`.
+    StratifiedBootstrap does; the interval is the percentile interval of `size`. `statistic(x, axis=-1)`
+    reduces each resample (a row). All resamples are drawn in one call, with the draws a loop of one
+    `rng.integers(0, n, n)` per game per resample would make, in its order (tests/test_analysis.py;
+    a resample's mean may differ from that loop's in the last bit: numpy sums a matrix's rows in
+    another order).
     """
     rng = np.random.default_rng(seed)
     games = [np.asarray(v, float) for v in scores.values() if len(v)]
-    point = statistic(np.concatenate(games))
-    stats = np.empty(reps)
-    for i in range(reps):
-        stats[i] = statistic(np.concatenate([g[rng.integers(0, len(g), len(g))] for g in games]))
+    values = np.concatenate(games)
+    point = float(statistic(values))
+    sizes = np.array([len(g) for g in games])
+    bounds = np.repeat(sizes, sizes)  # each position draws among its own game's runs
+    offsets = np.repeat(np.cumsum(sizes) - sizes, sizes)
+    draws = rng.integers(0, np.broadcast_to(bounds, (reps, len(values))))
+    stats = statistic(values[draws + offsets], axis=-1)
     tail = (1.0 - size) / 2.0 * 100.0
     low, high = np.percentile(stats, [tail, 100.0 - tail])
     return point, float(low), float(high)

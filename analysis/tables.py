@@ -10,16 +10,18 @@ longer run's end set against a shorter run's.
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pandas as pd
 
 from analysis.load import Study
 from analysis.stats import (
-    aligned,
-    frame_grid,
+    grid_of,
     iqm,
     mean_se,
     normalize,
+    on_grid,
     probability_of_improvement,
     stratified_bootstrap_ci,
 )
@@ -75,7 +77,7 @@ def final_returns(study: Study, metric: str = RETURN, at: dict[str, float] | Non
 def _mean_curve(study: Study, env: str, method: str, metric: str, grid: np.ndarray) -> np.ndarray:
     runs = study.finished()
     ids = runs[(runs.env == env) & (runs.method == method)].run_id.tolist()
-    return mean_se(aligned(study.curves, ids, metric, grid))[0]
+    return mean_se(on_grid(study.by_run(metric), ids, grid))[0]
 
 
 def compare(study: Study, a: str, b: str, metric: str = RETURN) -> pd.DataFrame:
@@ -92,7 +94,7 @@ def compare(study: Study, a: str, b: str, metric: str = RETURN) -> pd.DataFrame:
     rows = []
     for env in sorted(set(runs[runs.method == a].env) & set(runs[runs.method == b].env)):
         ids = runs[(runs.env == env) & runs.method.isin([a, b])].run_id.tolist()
-        grid = frame_grid(study.curves[study.curves.metric == metric], ids)
+        grid = grid_of(study.by_run(metric), ids)
         ca, cb = _mean_curve(study, env, a, metric, grid), _mean_curve(study, env, b, metric, grid)
         both = ~np.isnan(ca) & ~np.isnan(cb)
         if len(grid) and not both.any():  # undefined, which is not a loss: the game leaves this comparison, said so
@@ -217,14 +219,38 @@ def fmt(mean: float, se: float | None = None) -> str:
     return text if se is None or np.isnan(se) else f"{text} ± {se:.2f}"
 
 
+# Characters that would change how a cell renders (a `|` ends the cell; `*`, `_`, `[`, `<`, `$`, ...
+# start emphasis, links, HTML or math): backslash-escaped, so a game or method name shows as spelled.
+MARKDOWN_SPECIAL = re.compile(r"([\\`*_\[\]<>|~&$])")
+GAMES_AS_COLUMNS = 8  # up to this many games a row per method; beyond, a row per game (the paper's appendix)
+
+
+def escape(text) -> str:
+    """`text` as Markdown shows it verbatim, on one line."""
+    return MARKDOWN_SPECIAL.sub(r"\\\1", " ".join(str(text).split()))
+
+
 def markdown(df: pd.DataFrame) -> str:
-    """A GitHub-flavoured Markdown table (no extra dependency)."""
+    """A GitHub-flavoured Markdown table, every header and cell escaped (no extra dependency)."""
     if df.empty:
         return "_(no data)_\n"
-    cols = [str(c) for c in df.columns]
+    cols = [escape(c) for c in df.columns]
     lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
-    lines += ["| " + " | ".join(str(v) for v in row) + " |" for row in df.itertuples(index=False)]
+    lines += ["| " + " | ".join(escape(v) for v in row) + " |" for row in df.itertuples(index=False)]
     return "\n".join(lines) + "\n"
+
+
+def by_game(cells: pd.DataFrame, rows: list[str], value: str) -> str:
+    """Long (env, method, `value`) rows as a table: a row per method (in the order of `rows`) and a
+    column per game, or past GAMES_AS_COLUMNS games a row per game and a column per method, so that
+    no line grows with the number of games."""
+    if cells.empty:
+        return markdown(cells)
+    if cells.env.nunique() <= GAMES_AS_COLUMNS:
+        wide = cells.pivot(index="method", columns="env", values=value).reindex(rows)
+        return markdown(wide.fillna("–").reset_index())
+    tall = cells.pivot(index="env", columns="method", values=value).reindex(columns=rows)
+    return markdown(tall.fillna("–").reset_index().rename(columns={"env": "game"}))
 
 
 def pct(wins: int, games: int) -> str:
@@ -250,13 +276,13 @@ def head_to_head_md(df: pd.DataFrame) -> str:
 
 
 def by_game_md(df: pd.DataFrame, labels: dict[str, str] | None = None) -> str:
-    """Methods as rows, games as columns, 'mean ± se' cells (the paper's layout for the sparse table)."""
+    """'mean ± se' per method and game (methods as rows: the paper's layout for the sparse table)."""
     if df.empty:
         return markdown(df)
-    cells = df.assign(cell=[fmt(m, s) for m, s in zip(df["mean"], df.se, strict=True)])
-    wide = cells.pivot(index="method", columns="env", values="cell").fillna("–")
-    wide.index = [(labels or {}).get(m, m) for m in wide.index]
-    return markdown(wide.reset_index().rename(columns={"index": "method"}))
+    label = (labels or {}).get
+    cells = df.assign(cell=[fmt(m, s) for m, s in zip(df["mean"], df.se, strict=True)],
+                      method=[label(m, m) for m in df.method])  # fmt: skip
+    return by_game(cells, [label(m, m) for m in sorted(set(df.method))], "cell")
 
 
 def aggregate_md(df: pd.DataFrame) -> str:

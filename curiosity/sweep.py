@@ -29,7 +29,16 @@ from omegaconf import DictConfig, OmegaConf
 from curiosity.config import Config, ConfigError, PolicyKind, TrackingConfig
 from curiosity.cores import available_cores, cpu_share, is_multirun
 from curiosity.estimate import JobCost, grid_cost, job_cost
-from curiosity.schema import IS_SWEEP_TAG, SWEEP_KEY_TAG, SWEEP_TAG, VOLATILE_KEYS, redact, run_key, tracking_uri
+from curiosity.schema import (
+    IS_SWEEP_TAG,
+    SWEEP_KEY_TAG,
+    SWEEP_TAG,
+    VOLATILE_KEYS,
+    dashboard,
+    redact,
+    run_key,
+    tracking_uri,
+)
 from curiosity.tracking import PARENT_RUN_ENV, git_sha, lookup_state, prepare_experiment
 
 log = logging.getLogger(__name__)
@@ -230,6 +239,7 @@ class SweepCallback(Callback):
         sweep_dir.mkdir(parents=True, exist_ok=True)
         (sweep_dir / PARENT_FILE).write_text(parent)
         log.info("sweep %s: MLflow parent run %s in %s", name, parent, uri)
+        log.info("dashboard: %s", dashboard(uri, experiment_id))
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
         outcomes = [json.loads(p.read_text()) for p in Path(config.hydra.sweep.dir).rglob(OUTCOME_FILE)]

@@ -35,6 +35,7 @@ from curiosity.schema import (
     MALLOC_TAG,
     MUST_BE_FINITE,
     VIDEO_ARTIFACT,
+    dashboard,
     redact,
     run_key,
     tracking_uri,
@@ -117,7 +118,7 @@ def train(cfg: Config, parent_run_id: str | None = None) -> str:
     name = f"{label}-{feat if learning else cfg.agent.name}-s{cfg.seed}"
     with Tracker(cfg.tracking, key, name, tags, parent_run_id) as tracker, preemption_signals():
         log.info("MLflow store %s (run %s, run_key %s)", tracker.uri, tracker.run_id, key)
-        log.info("dashboard: mlflow ui --backend-store-uri %s", tracker.uri)
+        log.info("dashboard: %s", dashboard(tracker.uri, tracker.experiment_id))
         if tracker.state == "finished":
             share_with_sweep(uri, cfg.tracking.experiment, key, parent_run_id)
             return "already finished"

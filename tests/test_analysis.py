@@ -53,6 +53,19 @@ def test_stratified_bootstrap_resamples_within_games():
     assert point == 0.5 and low == 0.0 and high == 1.0  # 4 draws of {0,1}: mean in {0, .25, .5, .75, 1}
 
 
+def test_the_bootstrap_draws_what_a_loop_over_resamples_and_games_draws_to_the_digit():
+    rng = np.random.default_rng(7)
+    scores = {g: rng.normal(size=n) for g, n in zip("abcdef", [3, 1, 2, 3, 5, 3], strict=True)}
+    loop = np.random.default_rng(3)  # the definition: one resample at a time, game by game
+    games = list(scores.values())
+    resampled = [stats.iqm(np.concatenate([g[loop.integers(0, len(g), len(g))] for g in games])) for _ in range(500)]
+    want = (stats.iqm(np.concatenate(games)), *np.percentile(resampled, [2.5, 97.5]))
+    got = stats.stratified_bootstrap_ci(scores, reps=500, seed=3)
+    # The same draws; a row's mean may round in the last bit (numpy sums a row of a matrix in another order).
+    assert got == pytest.approx(want, rel=1e-12, abs=1e-15) and [f"{v:.6f}" for v in got] == [f"{v:.6f}" for v in want]
+    assert stats.iqm(np.arange(8.0).reshape(1, 8), axis=-1).tolist() == [3.5]
+
+
 def test_probability_of_improvement_counts_ties_as_half():
     x = {"a": np.array([1.0, 3.0]), "b": np.array([2.0])}
     y = {"a": np.array([2.0, 3.0]), "b": np.array([2.0])}
@@ -282,12 +295,14 @@ def test_empty_study_still_reports(store, tmp_path):
 def test_curves_come_from_the_cache_the_second_time(study_store, tmp_path, monkeypatch):
     uri, parent = study_store
     first = load_study(parent.info.run_id, uri, tmp_path / "cache")
-    assert len(list((tmp_path / "cache").glob("*.parquet"))) == len(CURVES)
+    assert len(list((tmp_path / "cache").glob("*.parquet"))) == len(CURVES) + 1  # each run's, and the study's
 
     def offline(*args, **kwargs):
         raise AssertionError("the second pass must not download curves")
 
     monkeypatch.setattr(MlflowClient, "download_artifacts", offline)
+    monkeypatch.setattr(MlflowClient, "get_metric_history", offline)
+    monkeypatch.setattr(pd, "read_csv", offline)  # a local store's curve.csv is read in place
     second = load_study(parent.info.run_id, uri, tmp_path / "cache")
     pd.testing.assert_frame_equal(
         first.curves.sort_values(["run_id", "metric", "step"]).reset_index(drop=True),
@@ -303,6 +318,7 @@ def test_metric_history_is_the_fallback(study_store, monkeypatch):
         raise OSError("no curve artifact")
 
     monkeypatch.setattr(MlflowClient, "download_artifacts", no_artifact)
+    monkeypatch.setattr(pd, "read_csv", no_artifact)  # nor one in place
     study = load_study(parent.info.run_id, uri)
     finals = tables.final_returns(study).set_index(["env", "method"])
     assert finals.loc[("Pong", "idf"), "mean"] == pytest.approx(7.0)
@@ -313,7 +329,7 @@ def test_metric_history_is_the_fallback(study_store, monkeypatch):
 def test_report_and_logging_to_the_parent_run(study_store, tmp_path):
     uri, parent = study_store
     study = load_study(parent.info.run_id, uri)
-    paths = build(study, tmp_path / "report", reps=100)
+    paths = build(study, tmp_path / "report", reps=100, pdf=True)
     names = {p.name for p in paths["tables"]}
     assert {"final_returns.csv", "win_rates.csv", "idf_vs_rf.csv", "extrinsic_vs_intrinsic.csv", "iqm.csv"} <= names
     assert {"returns.png", "returns.pdf", "best_returns.png", "episode_lengths.png", "iqm.png"} <= {
@@ -358,6 +374,6 @@ def test_cli_on_a_real_tiny_sweep(tmp_path, store):
     assert f"report: {report / 'report.md'}" in run.stdout and "logged to parent run" in run.stdout
     wins = pd.read_csv(report / "win_rates.csv")
     assert set(wins.method) == {"rf", "idf"} and (wins.games == 2).all()
-    assert (report / "returns.png").exists() and (report / "returns.pdf").exists()
+    assert (report / "returns.png").exists() and not (report / "returns.pdf").exists()  # PDFs with --pdf
     assert "analysis/report.md" in {a.path for a in client.list_artifacts(parent.info.run_id, "analysis")}
     assert not [i for i in run.stdout.splitlines() if "missing cell" in i]  # 2 games x (rf, idf, random): all there

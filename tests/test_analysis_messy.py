@@ -38,6 +38,8 @@ def public_run(
     agent="curiosity",
     steps=STEPS,
     budget=300,
+    config=None,
+    metric="ext/return_mean",
 ):
     """One run as the trainer records it: identity tags, the flattened config, an ext/return_mean history."""
     tags = {"env": env, "feat": feat, "agent": agent, "seed": str(seed), "scale": "smoke",
@@ -46,9 +48,9 @@ def public_run(
     run = client.create_run(parent.info.experiment_id, run_name=f"{env}-{feat}-s{seed}", tags=tags)
     params = {"env.game": env, "feat.kind": feat, "agent.name": agent, "seed": seed, "scale.name": "smoke",
               "scale.total_steps": budget, "scale.num_envs": 1, "scale.num_steps": 100,
-              "env.frame_skip": 4}  # fmt: skip
-    metrics = [Metric(k, v, 0, s) for s, v in zip(steps, values, strict=True) for k, v in {"ext/return_mean": v,
-               "perf/sps": 1.0}.items()]  # fmt: skip
+              "env.frame_skip": 4, **(config or {})}  # fmt: skip
+    metrics = [Metric(k, v, 0, s) for s, v in zip(steps, values, strict=True) for k, v in {"perf/sps": 1.0,
+               metric: v}.items()]  # fmt: skip
     client.log_batch(run.info.run_id, metrics=metrics, params=[Param(k, str(v)) for k, v in params.items()])
     client.set_terminated(run.info.run_id, status)
     return run.info.run_id

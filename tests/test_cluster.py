@@ -64,7 +64,7 @@ def server_sweep(server, tmp_path_factory):
 
 def test_a_sweep_on_a_tracking_server_on_postgresql_records_there_and_nowhere_else(server, server_sweep):
     uri, artifacts = server
-    _, work = server_sweep
+    out, work = server_sweep
     client, [parent], children = runs_in(uri, "server-sweep")
     assert len(children) == 2 and all(r.info.status == "FINISHED" for r in children)
     assert {r.data.tags["mlflow.parentRunId"] for r in children} == {parent.info.run_id}
@@ -72,6 +72,8 @@ def test_a_sweep_on_a_tracking_server_on_postgresql_records_there_and_nowhere_el
     assert list(artifacts.rglob("checkpoint-*.pt"))
     assert not list(work.rglob("mlflow.db")) and not (work / "mlruns").exists()
     assert list(work.rglob("outcome.json")) and list(work.rglob(".hydra/overrides.yaml"))
+    page = f"{uri.replace('http://', 'http://alice:***@')}/#/experiments/{parent.info.experiment_id}/runs"
+    assert f"dashboard: {page}" in out.stdout + out.stderr  # the sweep's line (and each job's), password masked
 
 
 def files_under(*roots: Path):

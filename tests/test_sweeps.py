@@ -3,6 +3,7 @@
 import itertools
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -13,6 +14,7 @@ import yaml
 from mlflow import MlflowClient
 from omegaconf import OmegaConf
 
+from analysis.__main__ import main as analysis_main
 from curiosity.config import AtariConfig
 from curiosity.cores import cpu_share
 from curiosity.envs import env_fn
@@ -157,7 +159,7 @@ def test_parallel_sweep_then_rerun_creates_nothing(tmp_path, empty_store):
 
 
 @pytest.mark.slow
-def test_killed_sweep_rerun_finishes_only_the_rest(tmp_path, store):
+def test_killed_sweep_rerun_finishes_only_the_rest_and_its_status_says_where_it_stood(tmp_path, store, capsys):
     sweep = [*SWEEP, *PLUMBING, "scale.total_steps=768", "checkpoint_minutes=0", "hydra.launcher.n_jobs=2"]
     prepare_experiment(store, "curiosity")  # so that this test's polling client never races the migrations
     proc = cli(sweep, cwd=tmp_path, background=True)
@@ -170,9 +172,15 @@ def test_killed_sweep_rerun_finishes_only_the_rest(tmp_path, store):
         time.sleep(0.5)
     os.killpg(proc.pid, signal.SIGKILL)  # the launcher and its joblib workers (smoke envs step in-process)
     proc.wait(timeout=30)
-    _, _, children = runs_of(store)
+    _, [parent], children = runs_of(store)
     done_before = {r.info.run_id for r in children if r.info.status == "FINISHED"}
     assert 1 <= len(done_before) < 4, [r.info.status for r in children]
+    killed = [r for r in children if r.info.status == "RUNNING"]  # their trainers died with the launcher
+    status = sweep_status(parent.data.tags["sweep"], capsys)
+    want = {"finished": len(done_before), "training": 0, "stopped": 0, "stale": len(killed), "failed": 0,
+            "not started": 4 - len(children)}  # fmt: skip
+    assert {state: status[state] for state in want} == want, status
+    assert status["lines"].count("re-launch the sweep to resume it") == len(killed), status["lines"]
 
     out = cli(sweep, cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-3000:]
@@ -184,6 +192,16 @@ def test_killed_sweep_rerun_finishes_only_the_rest(tmp_path, store):
         assert sorted(steps) == [128 * k for k in range(1, 7)]
     summary = next(line for line in out.stdout.splitlines() if line.startswith("sweep: 4 jobs"))
     assert f"{len(done_before)} already finished" in summary
+    assert sweep_status(parent.data.tags["sweep"], capsys)["finished"] == 4
+
+
+def sweep_status(sweep: str, capsys) -> dict:
+    """`python -m analysis <sweep> --status`: each state's count (from its line), and the whole output."""
+    capsys.readouterr()
+    assert analysis_main([sweep, "--status"]) == 0
+    lines = capsys.readouterr().out
+    counts = re.findall(r"^  (finished|training|stopped|stale|failed|not started) +(\d+)$", lines, re.MULTILINE)
+    return {"lines": lines} | {state: int(n) for state, n in counts}
 
 
 @pytest.mark.slow

@@ -175,6 +175,9 @@ def test_a_single_run_through_the_cli_trains_into_mlflow(cli_run, tmp_path):
     assert out.returncode == 0, out.stderr[-3000:]
     [run] = found
     assert_a_finished_smoke_run(MlflowClient(uri), run, "Pong", "rf", 3, tmp_path)
+    # The runs table itself: MLflow 3's UI would open a new browser on the experiment's GenAI page.
+    page = f"http://127.0.0.1:5000/#/experiments/{run.info.experiment_id}/runs"
+    assert f"dashboard: mlflow ui --backend-store-uri {uri}, then open {page}" in out.stdout + out.stderr
 
 
 @slow

@@ -1,0 +1,135 @@
+"""How long `python -m analysis` takes on a study of the paper's size, cold and warm.
+
+    python benchmarks/analysis_speed.py                      # 54 envs x rf, idf, pixels, random x 3 seeds
+    python benchmarks/analysis_speed.py --envs 8 --points 50 # smaller, for a quick look
+    python benchmarks/analysis_speed.py --profile            # also where the cold run's time goes
+
+Writes a synthetic study (a sweep parent and one run per env x method x seed, each with its curve as
+the trainer logs it: a `curves/curve.csv` artifact and the metric history) through MLflow's public
+client into a new SQLite store, then times the CLI in a fresh process twice: cold (no curve cache,
+so every curve is downloaded and parsed) and warm (the Parquet cache the first run left). Both write
+every table and figure; PDFs only with --pdf, as the CLI. Target on 2 cores: <= 20 s cold, <= 10 s warm.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+from curiosity import process  # noqa: E402
+
+process.configure()
+
+from mlflow import MlflowClient  # noqa: E402
+from mlflow.entities import Metric, Param  # noqa: E402
+
+METRICS = ("ext/return_mean", "ext/return_best", "ext/length_mean")
+
+
+def write_study(uri: str, envs: int, methods: list[str], seeds: int, points: int) -> None:
+    """A finished sweep named `speed` in `uri`: curves that rise by method and game, with seed noise."""
+    client = MlflowClient(uri)
+    exp = client.create_experiment("curiosity")
+    games = [f"Game{i:02d}" for i in range(envs)]
+    feats = ",".join(m for m in methods if m != "random")
+    agents = "curiosity,random" if "random" in methods else "curiosity"
+    tags = {"is_sweep": "true", "sweep": "speed", "sweeper_params": json.dumps({"env.game": ",".join(games)}),
+            "overrides": f"feat={feats} agent={agents} seed={','.join(map(str, range(seeds)))}"}  # fmt: skip
+    parent = client.create_run(exp, run_name="speed", tags=tags)
+    rng = np.random.default_rng(0)
+    steps = np.linspace(0, 1_000_000, points + 1)[1:].astype(int)
+    with tempfile.TemporaryDirectory() as tmp:
+        for g, game in enumerate(games):
+            for m, method in enumerate(methods):
+                for seed in range(seeds):
+                    scale = (1 + g) * (0.2 if method == "random" else 1 + 0.3 * m)
+                    values = scale * (steps / steps[-1] if method != "random" else 1) + rng.normal(
+                        0, 0.05 * scale, points
+                    )
+                    one_run(client, parent, game, method, seed, steps, values, Path(tmp))
+    client.set_terminated(parent.info.run_id)
+
+
+def one_run(client, parent, game: str, method: str, seed: int, steps, values, tmp: Path) -> None:
+    """One finished run as the trainer records it: identity tags, the config, the history and curve.csv."""
+    agent, feat = ("random", "none") if method == "random" else ("curiosity", method)
+    tags = {"env": game, "feat": feat, "agent": agent, "seed": str(seed), "scale": "paper", "sweep": "speed",
+            "run_key": f"{game}-{method}-{seed}", "mlflow.parentRunId": parent.info.run_id}  # fmt: skip
+    run = client.create_run(parent.info.experiment_id, run_name=f"{game}-{method}-s{seed}", tags=tags)
+    params = {"env.game": game, "feat.kind": feat, "agent.name": agent, "seed": seed, "scale.name": "paper",
+              "scale.total_steps": int(steps[-1]), "scale.num_envs": 128, "scale.num_steps": 128,
+              "env.frame_skip": 4, "agent.update_epochs": 3, "agent.num_minibatches": 8}  # fmt: skip
+    rows = [{"update": u + 1, "step": int(step), "frames": int(step) * 4, "time_s": float(u), "ext/return_mean": v,
+             "ext/return_best": 1.2 * v, "ext/length_mean": 500.0 + 10 * u, "perf/sps": 1000.0}
+            for u, (step, v) in enumerate(zip(steps, values, strict=True))]  # fmt: skip
+    metrics = [Metric(k, float(r[k]), 0, r["step"]) for r in rows for k in (*METRICS, "perf/sps")]
+    for i in range(0, len(metrics), 1000):
+        client.log_batch(run.info.run_id, metrics=metrics[i : i + 1000])
+    client.log_batch(run.info.run_id, params=[Param(k, str(v)) for k, v in params.items()])
+    with open(tmp / "curve.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    client.log_artifact(run.info.run_id, str(tmp / "curve.csv"), "curves")
+    client.set_terminated(run.info.run_id)
+
+
+def timed(uri: str, out: Path, cache: Path, pdf: bool, profile: Path | None) -> float:
+    command = [sys.executable, *(["-m", "cProfile", "-o", str(profile)] if profile else []), "-m", "analysis",
+               "speed", "--out", str(out), "--cache", str(cache), "--no-log", "--tracking-uri", uri,
+               *(["--pdf"] if pdf else [])]  # fmt: skip
+    start = time.perf_counter()
+    subprocess.run(command, cwd=ROOT, check=True, capture_output=True, env={**os.environ, "MLFLOW_TRACKING_URI": uri})
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--envs", type=int, default=54)
+    parser.add_argument("--methods", default="rf,idf,pixels,random")
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--points", type=int, default=100, help="curve points per run (updates logged)")
+    parser.add_argument("--pdf", action="store_true", help="also write the PDFs")
+    parser.add_argument("--profile", action="store_true", help="print the cold run's 25 costliest functions")
+    parser.add_argument("--dir", type=Path, help="keep the study here, and reuse it if it is there already")
+    args = parser.parse_args()
+    methods = args.methods.split(",")
+    with tempfile.TemporaryDirectory() as tmp:
+        work = args.dir or Path(tmp)
+        work.mkdir(parents=True, exist_ok=True)
+        shutil.rmtree(work / "cache", ignore_errors=True)  # cold means cold
+        uri = f"sqlite:///{work / 'mlflow.db'}"
+        start = time.perf_counter()
+        if not (work / "mlflow.db").exists():
+            write_study(uri, args.envs, methods, args.seeds, args.points)
+        written = time.perf_counter() - start
+        profile = work / "cold.prof" if args.profile else None
+        cold = timed(uri, work / "cold", work / "cache", args.pdf, profile)
+        warm = timed(uri, work / "warm", work / "cache", args.pdf, None)
+        runs = args.envs * len(methods) * args.seeds
+        print(f"\nanalysis of {args.envs} envs x {len(methods)} methods x {args.seeds} seeds = {runs} runs, "
+              f"{args.points} points each (written in {written:.0f} s); {platform.processor() or platform.machine()}, "
+              f"{os.cpu_count()} cores")  # fmt: skip
+        print("| pass | seconds | target |\n|---|---|---|")
+        print(f"| cold (no curve cache) | {cold:.1f} | <= 20 |\n| warm (cached curves) | {warm:.1f} | <= 10 |")
+        if profile:
+            import pstats
+
+            pstats.Stats(str(profile)).sort_stats("cumulative").print_stats(25)
+
+
+if __name__ == "__main__":
+    main()
