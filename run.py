@@ -83,7 +83,7 @@ def stopped(err: BaseException, typed) -> str:
     if not is_multirun():
         if not isinstance(err, expected):
             raise err  # a bug: the traceback is the report
-        log.error("%s", err or type(err).__name__)
+        log.error("%s", message(err))
         code = {
             Diverged: EXIT_DIVERGED,
             TrackingOutage: EXIT_OUTAGE,
@@ -93,7 +93,7 @@ def stopped(err: BaseException, typed) -> str:
         sys.exit(code.get(type(err), EXIT_BAD_INPUT))
     # One failed cell must not stop the sweep; the sweep's summary lists it at the end.
     if isinstance(err, expected):
-        log.error("job %s: %s", status, err or type(err).__name__)
+        log.error("job %s: %s", status, message(err))
     else:
         log.exception("job failed")
     record_outcome(status, typed, err)
@@ -103,6 +103,13 @@ def stopped(err: BaseException, typed) -> str:
         log.info("checkpoint saved; submitit requeues the job, which resumes the run")
         err.requeue(signal.SIGUSR2, None)  # requeues the SLURM job, then exits
     return status
+
+
+def message(err: BaseException) -> str:
+    """The last line: a signal's stop as its run's tag says it, anything else as raised."""
+    from curiosity.tracking import Preempted, stop_reason
+
+    return stop_reason(err) if isinstance(err, Preempted | KeyboardInterrupt) else str(err) or type(err).__name__
 
 
 if __name__ == "__main__":

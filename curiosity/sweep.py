@@ -39,7 +39,7 @@ from curiosity.schema import (
     run_key,
     tracking_uri,
 )
-from curiosity.tracking import PARENT_RUN_ENV, git_sha, lookup_state, prepare_experiment
+from curiosity.tracking import PARENT_RUN_ENV, git_sha, lookup_state, prepare_experiment, stop_reason
 
 log = logging.getLogger(__name__)
 
@@ -133,7 +133,7 @@ def record_outcome(
     if cost is not None:
         outcome["cost"] = cost.to_dict()
     if error is not None:
-        outcome["error"] = redact(f"{type(error).__name__}: {error}")
+        outcome["error"] = redact(stop_reason(error))
         outcome["traceback"] = redact("".join(traceback.format_exception(error)))
     Path(hc.runtime.output_dir, OUTCOME_FILE).write_text(json.dumps(outcome, indent=1))
 

@@ -88,6 +88,15 @@ class Preempted(BaseException):
     requeue: Callable | None = None
 
 
+def stop_reason(err: BaseException) -> str:
+    """What stopped a run, in the one wording its last log line, its tag and its sweep's outcome share."""
+    if isinstance(err, KeyboardInterrupt):
+        return "SIGINT (Ctrl-C): interrupted; resumable from its last checkpoint"
+    if isinstance(err, Preempted):
+        return str(err)  # "SIGTERM: preempted; resumable from its last checkpoint"
+    return f"{type(err).__name__}: {err}" if str(err) else type(err).__name__
+
+
 def store_reachable(uri: str, client: MlflowClient | None = None) -> bool:
     """One cheap request, without MLflow's retries: a server's /health, or any read from a database store."""
     try:
@@ -286,6 +295,7 @@ class Lease:
             with contextlib.suppress(Exception):
                 if self.client.get_run(self.run_id).data.tags.get(LEASE_TAG) == self.holder:
                     self.client.delete_tag(self.run_id, LEASE_TAG)
+                    self.client.delete_tag(self.run_id, LEASE_EXPIRES_TAG)  # no expiry left of a lease that is gone
 
 
 def _sha256(path: Path) -> str:
@@ -411,7 +421,7 @@ class Tracker:
                     not issubclass(exc_type, Exception) or issubclass(exc_type, TrackingOutage)
                 )
                 if exc is not None:
-                    reason = redact(f"{exc_type.__name__}: {exc}")[:5000]
+                    reason = redact(stop_reason(exc))[:5000]
                     self.set_tags({STOP_REASON_TAG if resumable else ERROR_TAG: reason})
                 self.client.set_terminated(self.run_id, "KILLED" if resumable or exc is None else "FAILED")
         except Exception as err:  # the store is down: the original error is the one to report

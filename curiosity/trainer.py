@@ -143,7 +143,8 @@ def train(cfg: Config, parent_run_id: str | None = None) -> str:
 
 
 def start_run(cfg: Config, tracker: Tracker, init: tuple[dict, str] | None) -> None:
-    tracker.log_params(flatten(to_plain(cfg)))
+    # The store this run used, wherever it came from (tracking.uri, MLFLOW_TRACKING_URI or the default).
+    tracker.log_params(flatten(to_plain(cfg)) | {"tracking.uri": tracker.uri})
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / CONFIG_ARTIFACT
         path.write_text(redact(OmegaConf.to_yaml(OmegaConf.create(to_plain(cfg)))))

@@ -98,8 +98,12 @@ def _check_numbers(typed: Config) -> None:
         raise ConfigError(f"seed={typed.seed} must be >= 0")
     if typed.threads < 0:
         raise ConfigError(f"threads={typed.threads}; valid: 0 (every core this job may use) or a positive count")
-    if typed.env_workers < -1:
-        raise ConfigError(f"env_workers={typed.env_workers}; valid: -1 (one per core), 0 (in-process) or a count")
+    cores = os.cpu_count() or 1
+    if not -1 <= typed.env_workers <= cores:  # a worker past the machine's cores only adds a process to wait on
+        raise ConfigError(f"env_workers={typed.env_workers}; valid: -1 (one per core), 0 (in-process) or a count "
+                          f"up to this machine's {cores} cores")  # fmt: skip
+    if typed.video.enabled and typed.video.max_steps < 1:
+        raise ConfigError(f"video.max_steps={typed.video.max_steps} must be >= 1 (or video.enabled=false)")
     if typed.tracking.lease_seconds <= 0:
         raise ConfigError(f"tracking.lease_seconds={typed.tracking.lease_seconds} must be > 0")
     if not (typed.tracking.outage_minutes >= 0 and math.isfinite(typed.tracking.outage_minutes)):

@@ -109,6 +109,8 @@ def test_num_envs_must_divide_into_minibatches(compose_cfg):
         (["device=tpu"], "device='tpu'; valid: auto, cpu, cuda"),
         (["scale.num_envs=0"], "scale.num_envs=0 must be a positive integer"),
         (["env.sticky_actions=1.5"], r"env.sticky_actions=1.5 must be in \[0, 1\)"),
+        (["env_workers=1000"], r"env_workers=1000; valid: -1 \(one per core\), 0 \(in-process\) or a count up to "),
+        (["video.max_steps=-5"], r"video.max_steps=-5 must be >= 1 \(or video.enabled=false\)"),
     ],
 )
 def test_inconsistent_values(compose_cfg, overrides, match):

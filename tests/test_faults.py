@@ -222,8 +222,8 @@ def test_no_usable_checkpoint_is_a_one_line_error_and_a_foreign_one_is_refused(f
 # -- preemption ------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("signum,code,reason", [(signal.SIGTERM, 143, "Preempted: SIGTERM"),
-                                                (signal.SIGINT, 130, "KeyboardInterrupt")])  # fmt: skip
+@pytest.mark.parametrize("signum,code,reason", [(signal.SIGTERM, 143, "SIGTERM: preempted"),
+                                                (signal.SIGINT, 130, "SIGINT (Ctrl-C): interrupted")])  # fmt: skip
 def test_a_signal_checkpoints_within_seconds_and_the_rerun_resumes(tmp_path, store, signum, code, reason):
     # No timed checkpoint within the test: the only one is what the signal makes the run write.
     # 12 updates; env workers, which get the signal too, as with a scheduler
@@ -248,10 +248,13 @@ def test_a_signal_checkpoints_within_seconds_and_the_rerun_resumes(tmp_path, sto
     assert time.time() - sent < 20
     client, run = only_run(store)
     assert run.info.status == "KILLED" and run.data.tags[STOP_REASON_TAG].startswith(reason)
+    # The last line says it in the tag's own words (not an empty "[ERROR] - " for Ctrl-C).
+    last = Path(logs[0]).read_text().strip().splitlines()[-1]
+    assert last.endswith(f"[ERROR] - {run.data.tags[STOP_REASON_TAG]}"), last
     saved = update_of(run.data.tags[CHECKPOINT_TAG])
     assert 3 <= saved < 12
     assert steps_of(client, run.info.run_id) == [128 * k for k in range(1, saved + 1)]  # the buffered metrics too
-    assert LEASE_TAG not in run.data.tags  # released: a requeued job need not wait for it to expire
+    assert not {LEASE_TAG, LEASE_EXPIRES_TAG} & set(run.data.tags)  # released: a requeued job need not wait
 
     out = cli(args, cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-3000:]

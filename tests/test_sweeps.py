@@ -228,7 +228,7 @@ def test_the_jobs_of_a_killed_launcher_checkpoint_and_stop_and_the_rerun_resumes
     wait_for(workers_gone, 60, "the killed launcher's workers to exit")
     _, _, children = runs_of(store)
     assert len(children) == 2 and all(r.info.status == "KILLED" for r in children)
-    assert all(r.data.tags[STOP_REASON_TAG].startswith("Preempted: SIGTERM") for r in children)
+    assert all(r.data.tags[STOP_REASON_TAG].startswith("SIGTERM: preempted") for r in children)
     assert not any(LEASE_TAG in r.data.tags for r in children)  # released: the rerun need not wait
     assert all("is gone: this job checkpoints and stops" in t for t in job_logs())
 

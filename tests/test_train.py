@@ -178,6 +178,9 @@ def test_a_single_run_through_the_cli_trains_into_mlflow(cli_run, tmp_path):
     # The runs table itself: MLflow 3's UI would open a new browser on the experiment's GenAI page.
     page = f"http://127.0.0.1:5000/#/experiments/{run.info.experiment_id}/runs"
     assert f"dashboard: mlflow ui --backend-store-uri {uri}, then open {page}" in out.stdout + out.stderr
+    # Given through MLFLOW_TRACKING_URI, not tracking.uri: the param records the store used all the same.
+    assert run.data.params["tracking.uri"] == uri
+    assert not {"lease", "lease_expires"} & set(run.data.tags)  # released together
 
 
 @slow
