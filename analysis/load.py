@@ -12,7 +12,6 @@ import hashlib
 import itertools
 import json
 import logging
-import os
 import re
 import socket
 import tempfile
@@ -28,6 +27,7 @@ from mlflow.entities import Run
 from mlflow.exceptions import MlflowException
 
 from analysis.store import open_store, quoted
+from curiosity.process import alive
 from curiosity.schema import (
     ALSO_IN_SWEEP_TAG,
     CHECKPOINT_TAG,
@@ -331,20 +331,6 @@ def missing_cells(runs: pd.DataFrame, parents: list[Run]) -> list[str]:
     return issues
 
 
-def _pid_alive(pid: int) -> bool:
-    """Is the process there, and not a zombie (a killed trainer its dead launcher's successor has not reaped yet)?"""
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    try:  # Linux: the state is the field after the command's closing parenthesis
-        return Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[0] != "Z"
-    except (OSError, IndexError):
-        return True
-
-
 def stale(row, now: float | None = None) -> str | None:
     """Why an unfinished run is probably dead, or None while it may still be training.
 
@@ -355,7 +341,7 @@ def stale(row, now: float | None = None) -> str | None:
     host, _, rest = row.lease.partition(":")
     if host == socket.gethostname() and rest.partition(":")[0].isdigit():
         pid = int(rest.partition(":")[0])
-        return None if _pid_alive(pid) else f"its trainer, pid {pid} on this host, is gone"
+        return None if alive(pid) else f"its trainer, pid {pid} on this host, is gone"
     if row.lease and row.lease_expires < (now or time.time()):
         return f"lease expired {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime(row.lease_expires))}"
     return None

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import logging
 import os
+from pathlib import Path
 
 from curiosity.malloc import configure_allocator
 
@@ -66,3 +67,18 @@ def _redacting(factory):
         return record
 
     return make_record
+
+
+def alive(pid: int) -> bool:
+    """Is process `pid` there and not a zombie? A killed trainer whose parent died too stays a zombie
+    until something reaps it (on some machines nothing does), and a zombie trains nothing."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:  # Linux: the state is the field after the command's closing parenthesis
+        return Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True

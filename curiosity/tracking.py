@@ -32,6 +32,7 @@ from mlflow.exceptions import MlflowException
 from mlflow.store.artifact.artifact_repository_registry import get_artifact_repository
 
 from curiosity.config import TrackingConfig
+from curiosity.process import alive
 from curiosity.schema import (
     ALSO_IN_SWEEP_TAG,
     ALWAYS_LOGGED,
@@ -216,16 +217,6 @@ def lookup_state(uri: str, experiment: str, run_key: str) -> str:
         ) from err
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 class Lease:
     """Which process trains a run, on any store: a tag that a heartbeat thread renews.
 
@@ -253,7 +244,7 @@ class Lease:
         if not holder or holder == self.holder or time.time() > float(tags.get(LEASE_EXPIRES_TAG) or 0):
             return
         host, _, rest = holder.partition(":")
-        if host == socket.gethostname() and not _pid_alive(int(rest.partition(":")[0] or 0)):
+        if host == socket.gethostname() and not alive(int(rest.partition(":")[0] or 0)):
             return  # its process on this host is gone
         raise RunInProgress(
             f"run {self.run_id} is being trained by {holder} (lease renewed until "

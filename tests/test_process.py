@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 
 from tests.conftest import ROOT
 
@@ -65,3 +66,15 @@ def test_importing_every_module_changes_nothing_and_configure_sets_up_the_proces
         "factory": True, "pid": True, "schema": ["base_config.yaml", "paper_env"],
     }  # fmt: skip
     assert found["again"] == {**nothing, "pid": True, "schema": ["base_config.yaml", "paper_env"]}  # once only
+
+
+def test_a_zombie_is_not_alive():
+    from curiosity.process import alive
+
+    child = subprocess.Popen([sys.executable, "-c", "pass"])
+    deadline = time.time() + 30
+    while time.time() < deadline and open(f"/proc/{child.pid}/stat").read().rpartition(")")[2].split()[0] != "Z":
+        time.sleep(0.05)  # exited, not yet reaped: a zombie, as a killed trainer whose launcher died stays
+    assert not alive(child.pid) and alive(os.getpid())
+    child.wait()
+    assert not alive(child.pid)
