@@ -36,6 +36,7 @@ log = logging.getLogger("curiosity")
 # What a single run's exit status means (a multirun job records the same in its outcome.json instead).
 EXIT_BAD_INPUT = 2  # the config, the store or a checkpoint cannot train: the message says why
 EXIT_DIVERGED = 3  # a loss, reward or parameter stopped being finite; the last good checkpoint is kept
+EXIT_DISK_FULL = 74  # EX_IOERR: a checkpoint did not fit; the last saved one is kept; free space, run it again
 EXIT_OUTAGE = 75  # EX_TEMPFAIL: the tracking store stayed down; the state is on local disk; run it again later
 EXIT_SIGTERM = 128 + signal.SIGTERM  # preempted: checkpointed, resumable; run the same command again
 EXIT_SIGINT = 128 + signal.SIGINT
@@ -73,12 +74,13 @@ def run_job(cfg: DictConfig) -> str:
 def stopped(err: BaseException, typed) -> str:
     """One line saying why, and the exit status (single run) or the outcome (multirun job) that goes with it."""
     from curiosity.sweep import record_outcome
-    from curiosity.tracking import CheckpointError, Diverged, Preempted, RunInProgress, TrackingOutage
+    from curiosity.tracking import CheckpointError, DiskFull, Diverged, Preempted, RunInProgress, TrackingOutage
 
-    expected = (ConfigError, RunInProgress, CheckpointError, Diverged, TrackingOutage, Preempted, KeyboardInterrupt)
+    expected = (ConfigError, RunInProgress, CheckpointError, Diverged, TrackingOutage, DiskFull, Preempted,
+                KeyboardInterrupt)  # fmt: skip
     if not isinstance(err, expected) and not isinstance(err, Exception):
         raise err  # SystemExit and the like: not ours to report
-    status = {RunInProgress: "busy", TrackingOutage: "outage", Preempted: "preempted",
+    status = {RunInProgress: "busy", TrackingOutage: "outage", DiskFull: "disk full", Preempted: "preempted",
               KeyboardInterrupt: "interrupted"}.get(type(err), "failed")  # fmt: skip
     if not is_multirun():
         if not isinstance(err, expected):
@@ -87,6 +89,7 @@ def stopped(err: BaseException, typed) -> str:
         code = {
             Diverged: EXIT_DIVERGED,
             TrackingOutage: EXIT_OUTAGE,
+            DiskFull: EXIT_DISK_FULL,
             Preempted: EXIT_SIGTERM,
             KeyboardInterrupt: EXIT_SIGINT,
         }
@@ -112,5 +115,22 @@ def message(err: BaseException) -> str:
     return stop_reason(err) if isinstance(err, Preempted | KeyboardInterrupt) else str(err) or type(err).__name__
 
 
+def bad_composition(stop: SystemExit) -> bool:
+    """Hydra's own report of a command line or config file that does not compose, which exits 1."""
+    from hydra.errors import ConfigCompositionException, OverrideParseException, SearchPathException
+
+    # Hydra calls sys.exit(1) inside its `except`, so the error it printed is the exit's context.
+    return stop.code == 1 and isinstance(stop.__context__, ConfigCompositionException | OverrideParseException |
+                                         SearchPathException)  # fmt: skip
+
+
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except SystemExit as stop:
+        if not bad_composition(stop):
+            raise
+        # An unknown option (feat=nope), a value of the wrong type (feat.dim=abc), a sweep file that does
+        # not exist: Hydra has said which, and the valid choices; the status is the bad-input one.
+        print("bad input: the command line does not compose (above); nothing was started", file=sys.stderr)
+        sys.exit(EXIT_BAD_INPUT)

@@ -10,7 +10,7 @@ from mlflow import MlflowClient
 
 from curiosity.config import INIT_FROM, Config, ConfigError
 from curiosity.schema import run_key
-from curiosity.tracking import CheckpointError, find_run, load_checkpoint
+from curiosity.tracking import CheckpointError, find_run, load_checkpoint, sqlite_path
 
 
 def _load(path: Path) -> dict:
@@ -26,6 +26,9 @@ def initial_weights(cfg: Config, uri: str) -> tuple[dict, str]:
     assert value is not None, "initial_weights is only called with init_from set"
     if value.endswith(".pt"):
         return _load(Path(value))["agent"], str(Path(value).resolve())
+    db = sqlite_path(uri)
+    if db is not None and not db.exists():  # MlflowClient would create (and migrate) the file first
+        raise ConfigError(f"init_from={value!r}: no such run: the store {uri} does not exist yet")
     client = MlflowClient(uri)
     match = INIT_FROM.match(value)
     assert match is not None, "validate() checked init_from against INIT_FROM"

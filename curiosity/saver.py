@@ -19,7 +19,7 @@ import torch
 
 from curiosity.config import Config
 from curiosity.state import TrainingState
-from curiosity.tracking import Tracker, TrackingOutage
+from curiosity.tracking import DiskFull, Tracker, TrackingOutage, full_disk
 
 log = logging.getLogger(__name__)
 
@@ -80,6 +80,7 @@ class Saver:
         self.saved_update, self.flushed_step = state.update, state.curve[-1]["step"] if state.curve else -1
         self.last_try = time.monotonic()
         self.outage_since: float | None = None
+        self.disk_full = False
 
     def completed(self, final: bool) -> None:
         self.last_good = self.state.snapshot()
@@ -103,6 +104,9 @@ class Saver:
                 raise ConnectionError("still unreachable")
             self._upload(ckpt)
         except Exception as err:
+            if full_disk(err):
+                self.disk_full = True
+                raise self._disk_full(ckpt["update"], err) from err
             if self.outage_since is None and self.tracker.reachable():
                 raise  # the store answers: a real error, not an outage
             self._hold_locally(ckpt, err)
@@ -119,6 +123,13 @@ class Saver:
         tracker.log_rows([row for row in rows if row["step"] > self.flushed_step])
         tracker.log_curve(rows)
         self.saved_update, self.flushed_step = ckpt["update"], rows[-1]["step"] if rows else self.flushed_step
+
+    def _disk_full(self, update: int, err: Exception) -> DiskFull:
+        kept = (f"the checkpoint of update {self.saved_update} is kept: free space and run the same command "
+                "again, it resumes from there") if self.saved_update else (
+                "no checkpoint was saved yet: free space and run the same command again, it starts afresh")  # fmt: skip
+        return DiskFull(f"disk full: could not save the checkpoint of update {update} "
+                        f"({str(err).splitlines()[0][:300]}); {kept}")  # fmt: skip
 
     def _hold_locally(self, ckpt: dict, err: Exception) -> None:
         if self.outage_since is None:
@@ -143,8 +154,8 @@ class Saver:
 
     def save_last_good(self) -> None:
         """On the way out (a signal, divergence, a crash): the last completed update, if not yet saved."""
-        if self.last_good is None or self.last_good["update"] <= self.saved_update:
-            return
+        if self.last_good is None or self.last_good["update"] <= self.saved_update or self.disk_full:
+            return  # nothing new, or a disk that was full a moment ago
         try:
             self.save(self.last_good)
             log.info("saved the checkpoint of update %d before stopping", self.last_good["update"])

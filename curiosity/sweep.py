@@ -188,6 +188,41 @@ def sweep_key(config: DictConfig) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
+def each_value_composes(config: DictConfig) -> bool:
+    """Whether every value of every swept key composes: checked before the parent run (and a store) exist.
+
+    Hydra's sweeper composes each job, but only after on_multirun_start, so a typo in one value
+    (`feat=rf,nope`, `feat.dim=8,abc`) would leave a new store and an empty parent run behind. One
+    composition per value, not per job: each value with the first of the others.
+    """
+    if "BasicSweeper" not in str(config.hydra.sweeper.get("_target_", "")):
+        return True  # another sweeper's params have their own syntax (intervals, choices)
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    loader = GlobalHydra.instance().config_loader()
+    parsed = OverridesParser.create(config_loader=loader).parse_overrides(
+        [f"{k}={v}" for k, v in _params(config).items()] + list(config.hydra.overrides.task)
+    )  # the order BasicSweeper.sweep uses: the config's params, then the command line (which wins)
+    choices: dict[str, list[str]] = {}
+    for override in parsed:
+        key = override.get_key_element()
+        if override.is_discrete_sweep():
+            choices[key] = [f"{key}={value}" for value in override.sweep_string_iterator()]
+        else:
+            choices[key] = [f"{key}={override.get_value_element_as_str()}"]
+    first = {key: values[0] for key, values in choices.items()}
+    jobs = [list(first.values())] + [
+        list((first | {key: value}).values()) for key, values in choices.items() for value in values[1:]
+    ]
+    try:
+        for overrides in jobs:
+            loader.load_sweep_config(master_config=config, sweep_overrides=overrides)
+    except Exception:  # Hydra's error, which its own check reports in its words
+        return False
+    return True
+
+
 class SweepCallback(Callback):
     """Before the jobs: create the store once and the sweep's parent run. After: list what failed."""
 
@@ -198,7 +233,9 @@ class SweepCallback(Callback):
             log.error("%s", err)
             raise SystemExit(2) from None
         if config.get("dry_run"):
-            return
+            return  # creates nothing; Hydra's own check of every job still runs
+        if not each_value_composes(config):
+            return  # Hydra's own check of every job, next, says which and stops (bad input: run.py)
         try:
             self._create_parent(config)
         except Exception:  # Hydra would only warn; say plainly what the jobs will lack
@@ -252,10 +289,11 @@ class SweepCallback(Callback):
         costs = {o["run_key"]: JobCost.from_dict(o["cost"]) for o in outcomes if "cost" in o}
         if costs:
             print("\n".join(grid_cost(list(costs.values()), available_cores(), len(outcomes))), flush=True)
-        # An outage cell is not lost (its state is on local disk) but the sweep is not done either.
-        failed = sorted((o for o in outcomes if o["status"] in ("failed", "outage")), key=lambda o: o["job"])
+        # An outage or disk-full cell is not lost (its state is kept) but the sweep is not done either.
+        labels = {"failed": "FAILED", "outage": "STORE DOWN", "disk full": "DISK FULL"}
+        failed = sorted((o for o in outcomes if o["status"] in labels), key=lambda o: o["job"])
         for outcome in failed:
-            label = "FAILED" if outcome["status"] == "failed" else "STORE DOWN"
+            label = labels[outcome["status"]]
             print(f"  {label} job {outcome['job']} [{' '.join(outcome['overrides'])}]: {outcome['error']}", flush=True)
         if failed:
             raise SystemExit(f"{len(failed)} of {len(outcomes)} jobs did not finish (details in their outcome.json)")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import errno
 import fcntl
 import hashlib
 import logging
@@ -78,6 +79,23 @@ class TrackingOutage(RuntimeError):
     """The tracking store stayed unreachable past tracking.outage_minutes: the newest state is on local disk."""
 
 
+class DiskFull(RuntimeError):
+    """A checkpoint or its metrics did not fit on the disk (or quota): the run stops resumable, its last one kept."""
+
+
+def full_disk(err: BaseException | None) -> bool:
+    """Whether this error, or one it came from, is a full disk or quota (MLflow and SQLAlchemy wrap the OS's)."""
+    seen: set[int] = set()
+    while err is not None and id(err) not in seen:
+        seen.add(id(err))
+        if isinstance(err, OSError) and err.errno in (errno.ENOSPC, errno.EDQUOT):
+            return True
+        if any(words in str(err) for words in ("No space left on device", "database or disk is full")):
+            return True
+        err = err.__cause__ or err.__context__
+    return False
+
+
 class Preempted(BaseException):
     """SIGTERM (a scheduler's preemption or time limit): checkpoint, mark the run resumable (KILLED), exit.
 
@@ -93,8 +111,8 @@ def stop_reason(err: BaseException) -> str:
     """What stopped a run, in the one wording its last log line, its tag and its sweep's outcome share."""
     if isinstance(err, KeyboardInterrupt):
         return "SIGINT (Ctrl-C): interrupted; resumable from its last checkpoint"
-    if isinstance(err, Preempted):
-        return str(err)  # "SIGTERM: preempted; resumable from its last checkpoint"
+    if isinstance(err, Preempted | DiskFull):
+        return str(err)  # "SIGTERM: preempted; resumable from its last checkpoint", "disk full: ..."
     return f"{type(err).__name__}: {err}" if str(err) else type(err).__name__
 
 
@@ -409,7 +427,7 @@ class Tracker:
         try:
             if not self._done:
                 resumable = exc_type is not None and (
-                    not issubclass(exc_type, Exception) or issubclass(exc_type, TrackingOutage)
+                    not issubclass(exc_type, Exception) or issubclass(exc_type, TrackingOutage | DiskFull)
                 )
                 if exc is not None:
                     reason = redact(stop_reason(exc))[:5000]

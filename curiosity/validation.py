@@ -74,12 +74,21 @@ def machine_memory() -> int:
     return total
 
 
+def _not_finite(node: object, prefix: str = "") -> list[str]:
+    """Every float of the config, the env family's included, that is NaN or infinite (`key=value`)."""
+    found = []
+    for field in dataclasses.fields(node):  # type: ignore[arg-type]
+        value = getattr(node, field.name)
+        if dataclasses.is_dataclass(value):
+            found += _not_finite(value, f"{prefix}{field.name}.")
+        elif isinstance(value, float) and not math.isfinite(value):
+            found.append(f"{prefix}{field.name}={value}")
+    return found
+
+
 def _check_numbers(typed: Config) -> None:
     """Values that can only crash or produce NaN, refused before anything exists in the store."""
     agent, scale = typed.agent, typed.scale
-    for name in ("ext_coeff", "int_coeff", "gamma", "gae_lambda", "lr", "clip_coef", "ent_coef", "vf_coef"):
-        if not math.isfinite(getattr(agent, name)):
-            raise ConfigError(f"agent.{name}={getattr(agent, name)} must be a finite number")
     ranges = {"lr": (0, None), "clip_coef": (0, None), "gamma": (0, 1), "gae_lambda": (0, 1)}
     for name, (lo, hi) in ranges.items():
         value = getattr(agent, name)
@@ -106,8 +115,8 @@ def _check_numbers(typed: Config) -> None:
         raise ConfigError(f"video.max_steps={typed.video.max_steps} must be >= 1 (or video.enabled=false)")
     if typed.tracking.lease_seconds <= 0:
         raise ConfigError(f"tracking.lease_seconds={typed.tracking.lease_seconds} must be > 0")
-    if not (typed.tracking.outage_minutes >= 0 and math.isfinite(typed.tracking.outage_minutes)):
-        raise ConfigError(f"tracking.outage_minutes={typed.tracking.outage_minutes} must be a finite number >= 0")
+    if typed.tracking.outage_minutes < 0:
+        raise ConfigError(f"tracking.outage_minutes={typed.tracking.outage_minutes} must be >= 0")
     need, have = memory_lower_bound(scale, agent.num_minibatches), machine_memory()
     if need > have:
         raise ConfigError(
@@ -157,6 +166,9 @@ def validate(cfg: DictConfig) -> Config:
     assert isinstance(typed, Config)  # the structured base_config schema
     if not isinstance(typed.env, EnvConfig):
         raise ConfigError("env must be chosen from the env group, e.g. env=atari")
+    # No setting has a use for NaN or infinity (a budget, a time, a coefficient, a camera angle).
+    if bad := _not_finite(typed):
+        raise ConfigError(f"{bad[0]} must be a finite number")
 
     scale, agent = typed.scale, typed.agent
     for name in ("num_envs", "num_steps", "total_steps"):

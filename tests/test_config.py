@@ -169,3 +169,50 @@ def test_cli_reports_config_errors_cleanly(tmp_path, empty_store):
     assert not (tmp_path / "mlflow.db").exists()  # nothing was created or trained
     out = cli(["scale=smoke", "feat=icm"], cwd=tmp_path, timeout=120)
     assert out.returncode != 0 and "Could not find 'feat/icm'" in out.stderr
+
+
+# Numbers that look hostile but mean something (the schema's comments in curiosity/config.py say what).
+MEANINGFUL = {
+    "seed=0", "threads=0", "env_workers=-1", "env_workers=0",  # 0 threads: every core; -1 workers: one per core
+    "agent.ext_coeff=-1.0", "agent.int_coeff=-1.0",  # a reward to avoid (novelty aversion) is an experiment
+    "env.noop_max=0",  # no random no-ops at reset
+    "env.max_episode_steps=0",  # mario, pong2p, gym: no cap beyond the game's own end
+    "env.action_bins=0",  # gym: discrete actions as they are, no binning of a continuous space
+    "env.camera_yaw=-1.0", "env.camera_pitch=-1.0",  # degrees
+}  # fmt: skip
+FAMILY_BASES = {"atari": [], "mario": ["env=mario"], "pong2p": ["env=pong2p"], "maze": ["env=maze"],
+                "juggling": ["env=juggling"], "ant": ["env=ant"], "gym": ["env=gym", "env.id=CartPole-v1"]}  # fmt: skip
+
+
+def numeric_keys(node, prefix=""):
+    for key in node.keys():
+        value = node[key]
+        if hasattr(value, "keys"):
+            yield from numeric_keys(value, f"{prefix}{key}.")
+        elif isinstance(value, int | float) and not isinstance(value, bool):
+            yield f"{prefix}{key}", type(value)
+
+
+@pytest.mark.parametrize("family", sorted(FAMILY_BASES))
+def test_every_number_of_the_schema_refuses_what_cannot_work(compose_cfg, family):
+    """A sweep of the schema: NaN, infinity, -1 and 0 in every numeric key (the family's env keys, and for
+    atari every other key), each refused by name, unless it means something (MEANINGFUL)."""
+    from omegaconf import OmegaConf
+
+    base = compose_cfg(["scale=smoke", "video.enabled=true", *FAMILY_BASES[family]])
+    validate(base)  # the family's defaults themselves are good
+    accepted = []
+    for key, kind in numeric_keys(base):
+        if family != "atari" and not key.startswith("env."):
+            continue
+        for bad in (float("nan"), float("inf"), -1.0) if kind is float else (-1, 0):
+            cfg = base.copy()
+            OmegaConf.update(cfg, key, bad)
+            try:
+                validate(cfg)
+            except ConfigError as err:
+                assert key in str(err), (key, bad, str(err))
+                continue
+            if f"{key}={bad}" not in MEANINGFUL:
+                accepted.append(f"{key}={bad}")
+    assert not accepted, f"accepted without a word (refuse them in curiosity/validation.py): {accepted}"

@@ -4,6 +4,7 @@ SIGTERM and SIGINT, a second trainer, a tracking server that goes down, and inpu
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import glob
 import json
@@ -36,7 +37,7 @@ from curiosity.schema import (
 from curiosity.tracking import CheckpointError, Diverged, Lease, RunInProgress, load_checkpoint
 from curiosity.trainer import train
 from curiosity.validation import validate
-from tests.conftest import PLUMBING, ROOT, cli
+from tests.conftest import PLUMBING, ROOT, cli, copy_of_new_store
 from tests.fault_envs import FaultyAtariConfig
 from tests.services import free_port, mlflow_server, wait_for
 
@@ -145,6 +146,72 @@ def test_bad_input_leaves_nothing_in_the_store(tmp_path, store, compose_cfg):
     client = MlflowClient(store)
     exp = client.get_experiment_by_name("curiosity")
     assert exp is None or client.search_runs([exp.experiment_id]) == []
+
+
+COMPOSE_LAST_LINE = "bad input: the command line does not compose (above); nothing was started"
+
+
+def test_a_command_line_that_does_not_compose_exits_2_and_creates_nothing(tmp_path, empty_store, compose_cfg):
+    cases = {
+        ("feat=nope",): "Could not find 'feat/nope'",  # an unknown option: Hydra lists the valid ones
+        ("feat.dim=abc",): "could not be converted to Integer",
+        ("-cd", str(ROOT / "sweeps"), "-cn", "nope"): "Cannot find primary config 'nope'",
+        ("-m", "scale=smoke", "feat=rf,nope"): "Could not find 'feat/nope'",  # one bad value of a sweep
+    }
+    for args, says in cases.items():
+        out = cli(list(args), cwd=tmp_path)
+        assert out.returncode == 2, (args, out.stderr[-2000:])
+        assert says in out.stderr and out.stderr.strip().splitlines()[-1] == COMPOSE_LAST_LINE, out.stderr[-2000:]
+        assert "Traceback" not in out.stdout + out.stderr
+    # A run to start from, named in a store that does not exist yet: refused without creating it.
+    with pytest.raises(ConfigError, match="no such run: the store .* does not exist yet"):
+        train(validate(compose_cfg(["scale=smoke", "env_workers=0", "init_from=" + "ab" * 16])))
+    assert not (tmp_path / "mlflow.db").exists()
+
+
+@contextlib.contextmanager
+def small_disk(path: Path, size: str):
+    """A tmpfs of `size` at `path` (a real full disk: writes past it fail with ENOSPC); unmounted afterwards."""
+    path.mkdir()
+    mount = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)], capture_output=True)
+    if mount.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here (needs root, as in CI): {mount.stderr.decode().strip()}")
+    try:
+        yield path
+    finally:
+        subprocess.run(["umount", "-l", str(path)], check=False)
+
+
+def test_a_full_disk_stops_in_one_line_with_the_last_checkpoint_kept_and_resumes_once_there_is_space(
+    tmp_path, new_store_file, monkeypatch
+):
+    # 100 MB holds the store and one smoke checkpoint (65 MB), not two: the save of update 2 fails.
+    with small_disk(tmp_path / "disk", "100M") as disk:
+        uri = copy_of_new_store(new_store_file, disk)
+        monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+        args = ["scale=smoke", *PLUMBING, "scale.total_steps=384", "progress=false"]
+        out = cli(args, cwd=disk)
+        text = out.stdout + out.stderr
+        assert out.returncode == 74, text[-3000:]
+        assert "Traceback" not in text and "Error executing job" not in text
+        assert (
+            out.stdout.strip()
+            .splitlines()[-1]
+            .endswith(  # the log's last line (Hydra logs to stdout)
+                "disk full: could not save the checkpoint of update 2 ([Errno 28] No space left on device); the "
+                "checkpoint of update 1 is kept: free space and run the same command again, it resumes from there"
+            )
+        ), text[-2000:]
+        client, run = only_run(uri)
+        assert run.info.status == "KILLED" and run.data.tags[STOP_REASON_TAG].startswith("disk full: ")
+
+        subprocess.run(["mount", "-o", "remount,size=400M", str(disk)], check=True)  # space again
+        again = cli(args, cwd=disk)
+        assert again.returncode == 0, again.stderr[-3000:]
+        assert "resumed from update 1" in again.stdout
+        client, run = only_run(uri)
+        assert run.info.status == "FINISHED" and STOP_REASON_TAG not in run.data.tags
+        assert [m.step for m in client.get_metric_history(run.info.run_id, "perf/sps")] == [128, 256, 384]
 
 
 # -- crashes and damaged checkpoints -----------------------------------------------------------------

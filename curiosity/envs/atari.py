@@ -86,6 +86,9 @@ class MontezumaRooms(gym.Wrapper):
 
 
 def make_env(cfg: AtariConfig, render_mode: str | None = None) -> gym.Env:
+    # Without this, the emulator prints its version banner from every process that makes an env,
+    # and, buffered on a pipe, after a run's last line.
+    ale_py.ALEInterface.setLoggerMode(ale_py.LoggerMode.Error)
     env = gym.make(
         f"{cfg.game}NoFrameskip-v4",
         repeat_action_probability=cfg.sticky_actions,

@@ -12,6 +12,8 @@ gives the raw world after `import curiosity.envs`.
 
 from __future__ import annotations
 
+import functools
+
 import gymnasium as gym
 
 from curiosity.config import ConfigError, MazeConfig
@@ -43,6 +45,7 @@ def validate(cfg: MazeConfig) -> None:
     check_renderer()
 
 
+@functools.cache  # once a process: a renderer that started once starts again (a failure is not cached)
 def check_renderer() -> None:
     """Build one small world now, so that a renderer that cannot start fails before training starts."""
     try:
