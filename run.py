@@ -36,6 +36,7 @@ log = logging.getLogger("curiosity")
 # What a single run's exit status means (a multirun job records the same in its outcome.json instead).
 EXIT_BAD_INPUT = 2  # the config, the store or a checkpoint cannot train: the message says why
 EXIT_DIVERGED = 3  # a loss, reward or parameter stopped being finite; the last good checkpoint is kept
+EXIT_LEASE_LOST = 4  # the run's lease could not be renewed past tracking.lease_seconds; the state is on local disk
 EXIT_DISK_FULL = 74  # EX_IOERR: a checkpoint did not fit; the last saved one is kept; free space, run it again
 EXIT_OUTAGE = 75  # EX_TEMPFAIL: the tracking store stayed down; the state is on local disk; run it again later
 EXIT_SIGTERM = 128 + signal.SIGTERM  # preempted: checkpointed, resumable; run the same command again
@@ -74,14 +75,22 @@ def run_job(cfg: DictConfig) -> str:
 def stopped(err: BaseException, typed) -> str:
     """One line saying why, and the exit status (single run) or the outcome (multirun job) that goes with it."""
     from curiosity.sweep import record_outcome
-    from curiosity.tracking import CheckpointError, DiskFull, Diverged, Preempted, RunInProgress, TrackingOutage
+    from curiosity.tracking import (
+        CheckpointError,
+        DiskFull,
+        Diverged,
+        LeaseLost,
+        Preempted,
+        RunInProgress,
+        TrackingOutage,
+    )
 
-    expected = (ConfigError, RunInProgress, CheckpointError, Diverged, TrackingOutage, DiskFull, Preempted,
+    expected = (ConfigError, RunInProgress, CheckpointError, Diverged, TrackingOutage, DiskFull, LeaseLost, Preempted,
                 KeyboardInterrupt)  # fmt: skip
     if not isinstance(err, expected) and not isinstance(err, Exception):
         raise err  # SystemExit and the like: not ours to report
-    status = {RunInProgress: "busy", TrackingOutage: "outage", DiskFull: "disk full", Preempted: "preempted",
-              KeyboardInterrupt: "interrupted"}.get(type(err), "failed")  # fmt: skip
+    status = {RunInProgress: "busy", TrackingOutage: "outage", DiskFull: "disk full", LeaseLost: "lease lost",
+              Preempted: "preempted", KeyboardInterrupt: "interrupted"}.get(type(err), "failed")  # fmt: skip
     if not is_multirun():
         if not isinstance(err, expected):
             raise err  # a bug: the traceback is the report
@@ -90,6 +99,7 @@ def stopped(err: BaseException, typed) -> str:
             Diverged: EXIT_DIVERGED,
             TrackingOutage: EXIT_OUTAGE,
             DiskFull: EXIT_DISK_FULL,
+            LeaseLost: EXIT_LEASE_LOST,
             Preempted: EXIT_SIGTERM,
             KeyboardInterrupt: EXIT_SIGINT,
         }

@@ -142,6 +142,13 @@ class Saver:
         except OSError as spool_err:
             log.error("could not write the local checkpoint %s either: %s", self.spool.path, spool_err)
 
+    def keep_locally(self) -> str:
+        """The last completed update to the spool only (the run may have another trainer now); says where."""
+        assert self.last_good is not None, "called after an update"
+        self.spool.save({**self.last_good, "run_key": self.tracker.run_key, "run_id": self.tracker.run_id})
+        return (f"update {self.last_good['update']} is checkpointed in {self.spool.path}; run the same command "
+                "again once the store answers: it resumes from there unless another launch trained on")  # fmt: skip
+
     def check_outage(self) -> None:
         if self.outage_since is None or time.monotonic() - self.outage_since < self.outage_limit:
             return

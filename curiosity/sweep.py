@@ -289,8 +289,8 @@ class SweepCallback(Callback):
         costs = {o["run_key"]: JobCost.from_dict(o["cost"]) for o in outcomes if "cost" in o}
         if costs:
             print("\n".join(grid_cost(list(costs.values()), available_cores(), len(outcomes))), flush=True)
-        # An outage or disk-full cell is not lost (its state is kept) but the sweep is not done either.
-        labels = {"failed": "FAILED", "outage": "STORE DOWN", "disk full": "DISK FULL"}
+        # An outage, disk-full or lost-lease cell is not lost (its state is kept) but the sweep is not done either.
+        labels = {"failed": "FAILED", "outage": "STORE DOWN", "disk full": "DISK FULL", "lease lost": "LEASE LOST"}
         failed = sorted((o for o in outcomes if o["status"] in labels), key=lambda o: o["job"])
         for outcome in failed:
             label = labels[outcome["status"]]

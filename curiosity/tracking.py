@@ -79,6 +79,10 @@ class TrackingOutage(RuntimeError):
     """The tracking store stayed unreachable past tracking.outage_minutes: the newest state is on local disk."""
 
 
+class LeaseLost(RuntimeError):
+    """This launch no longer holds its run's lease (taken over, or not renewed for lease_seconds): it stops."""
+
+
 class DiskFull(RuntimeError):
     """A checkpoint or its metrics did not fit on the disk (or quota): the run stops resumable, its last one kept."""
 
@@ -111,8 +115,8 @@ def stop_reason(err: BaseException) -> str:
     """What stopped a run, in the one wording its last log line, its tag and its sweep's outcome share."""
     if isinstance(err, KeyboardInterrupt):
         return "SIGINT (Ctrl-C): interrupted; resumable from its last checkpoint"
-    if isinstance(err, Preempted | DiskFull):
-        return str(err)  # "SIGTERM: preempted; resumable from its last checkpoint", "disk full: ..."
+    if isinstance(err, Preempted | DiskFull | LeaseLost):
+        return str(err)  # "SIGTERM: preempted; resumable from its last checkpoint", "disk full: ...", ...
     return f"{type(err).__name__}: {err}" if str(err) else type(err).__name__
 
 
@@ -242,7 +246,9 @@ class Lease:
     does one on this host whose process is gone, so a requeued or re-launched job resumes at once.
     MLflow has no compare-and-set, so a new holder writes the tag, waits LEASE_CONFIRM_S and reads
     it back: of launches that write at once, the last writer wins and the others step back. The
-    heartbeat also checks the tag, and `lost` tells the trainer if another process took it over.
+    heartbeat also checks the tag, and `lost` tells the trainer if another process took it over, or
+    if the store has not let it renew for longer than `seconds`: past then another launch may take
+    the run over, so this one must stop rather than train on beside it.
     On SQLite (one machine by design) the file lock already excludes a second trainer and a dead
     holder is recognised by its pid, so there is no heartbeat: no second writer thread on the file.
     """
@@ -251,6 +257,7 @@ class Lease:
         self.client, self.run_id, self.seconds, self.heartbeat = client, run_id, seconds, heartbeat
         self.holder = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
         self.lost: str | None = None
+        self.renewed = time.monotonic()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -286,15 +293,25 @@ class Lease:
             self._thread.start()
 
     def _heartbeat(self) -> None:
+        self.renewed = time.monotonic()
         while not self._stop.wait(self.seconds / 4):
             try:
                 holder = self.client.get_run(self.run_id).data.tags.get(LEASE_TAG)
                 if holder != self.holder:
-                    self.lost = f"run {self.run_id} was taken over by {holder}"
+                    self.lost = f"lost the lease of run {self.run_id}: it was taken over by {holder}"
                     return
-                self.client.log_batch(self.run_id, tags=[RunTag(LEASE_EXPIRES_TAG, self.tags()[LEASE_EXPIRES_TAG])])
-            except Exception as err:  # an outage: the trainer decides what to do about it
-                log.warning("could not renew the lease of run %s: %s", self.run_id, err)
+                expires = self.tags()[LEASE_EXPIRES_TAG]
+                self.client.log_batch(self.run_id, tags=[RunTag(LEASE_EXPIRES_TAG, expires)])
+                self.renewed = time.monotonic()
+            except Exception as err:  # an outage: within the lease, the trainer rides it out
+                silent = time.monotonic() - self.renewed
+                log.warning("could not renew the lease of run %s for %.0f s: %s", self.run_id, silent,
+                            str(err).splitlines()[0][:300])  # fmt: skip
+                if silent > self.seconds:
+                    self.lost = (f"lost the lease of run {self.run_id}: the store has not answered for {silent:.0f} s, "
+                                 f"past tracking.lease_seconds={self.seconds:g}, so another launch may take the run "
+                                 "over")  # fmt: skip
+                    return
 
     def release(self) -> None:
         self._stop.set()
@@ -426,6 +443,8 @@ class Tracker:
     def __exit__(self, exc_type, exc, tb):
         try:
             if not self._done:
+                if exc_type is not None and issubclass(exc_type, LeaseLost):
+                    return False  # the run may be another launch's now: nothing of this one is written to it
                 resumable = exc_type is not None and (
                     not issubclass(exc_type, Exception) or issubclass(exc_type, TrackingOutage | DiskFull)
                 )

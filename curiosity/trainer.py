@@ -41,7 +41,7 @@ from curiosity.schema import (
     tracking_uri,
 )
 from curiosity.state import TrainingState, build_state
-from curiosity.tracking import Diverged, Preempted, RunInProgress, Tracker, git_sha, lookup_state, share_with_sweep
+from curiosity.tracking import Diverged, LeaseLost, Preempted, Tracker, git_sha, lookup_state, share_with_sweep
 from curiosity.video import record_video
 
 log = logging.getLogger(__name__)
@@ -188,8 +188,10 @@ def run_loop(cfg: Config, state: TrainingState, tracker: Tracker, device: torch.
             saver.completed(final=update == num_updates)
             report(bar, row, batch)
             if tracker.lease is not None and tracker.lease.lost:
-                raise RunInProgress(tracker.lease.lost)
+                raise LeaseLost(f"{tracker.lease.lost}; {saver.keep_locally()}")
         saver.wait_for_store()
+    except LeaseLost:
+        raise  # its state is in the spool; the store's run may be another launch's now
     except BaseException:
         saver.save_last_good()
         raise

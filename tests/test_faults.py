@@ -349,6 +349,14 @@ def test_a_live_lease_is_respected_and_a_dead_one_is_not(store):
     lease.check_free({LEASE_TAG: f"{here}:{dead.pid}:abcd1234", LEASE_EXPIRES_TAG: future})  # gone from this host
     with pytest.raises(RunInProgress):
         lease.check_free({LEASE_TAG: f"{here}:{os.getppid()}:abcd1234", LEASE_EXPIRES_TAG: future})
+    # A holder whose lease another launch took over learns it from its next heartbeat.
+    held = Lease(client, run_id, seconds=0.4)
+    held.acquire()
+    client.set_tag(run_id, LEASE_TAG, "node-7:4242:abcd1234")
+    wait_for(lambda: held.lost is not None, 10, "the heartbeat to notice")
+    assert held.lost == f"lost the lease of run {run_id}: it was taken over by node-7:4242:abcd1234"
+    held.release()
+    assert client.get_run(run_id).data.tags[LEASE_TAG] == "node-7:4242:abcd1234"  # not its to remove
 
 
 def test_two_launches_of_one_sweep_share_its_parent_run_and_not_an_output_directory(tmp_path, empty_store):
@@ -444,6 +452,31 @@ def test_a_long_outage_stops_with_a_local_checkpoint_and_the_rerun_resumes_from_
         assert run.info.status == "FINISHED"
         assert steps_of(client, run.info.run_id) == [128 * k for k in range(1, 17)]
         assert not local.exists()
+
+
+def test_a_store_silent_past_the_lease_stops_the_run_with_its_state_kept_locally(tmp_path, outage):
+    server, args, spool = outage
+    args = [*args, "tracking.lease_seconds=4"]  # renewed every second; not renewed for 4 s: lost
+    with server() as uri:
+        proc = cli(args, cwd=tmp_path, background=True)
+        wait_for(lambda: checkpointed_run(uri), 240, "the first checkpoint")
+    # The server is down past the lease: a re-launch could take the run over, so this launch stops.
+    assert proc.wait(timeout=120) == 4, log_of(tmp_path)[-3000:]
+    last = log_of(tmp_path).strip().splitlines()[-1]
+    assert re.search(r"lost the lease of run \w+: the store has not answered for \d+ s, past "
+                     r"tracking.lease_seconds=4, .*update \d+ is checkpointed in .*spool", last), last  # fmt: skip
+    [local] = spool.glob("*.pt")
+    held = torch.load(local, weights_only=True)["update"]
+    with server() as uri:
+        client, run = only_run(uri)
+        assert run.info.status == "RUNNING" and STOP_REASON_TAG not in run.data.tags  # nothing written to it
+        assert held > update_of(run.data.tags[CHECKPOINT_TAG])  # the updates trained meanwhile are kept
+        out = cli(args, cwd=tmp_path)
+        assert out.returncode == 0, out.stderr[-3000:]
+        assert f"resuming from the local checkpoint {local} (update {held})" in out.stdout
+        client, run = only_run(uri)
+        assert run.info.status == "FINISHED"
+        assert steps_of(client, run.info.run_id) == [128 * k for k in range(1, 17)]
 
 
 def test_a_store_that_is_down_at_launch_starts_nothing_and_exits_75(tmp_path, outage):
