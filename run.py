@@ -6,11 +6,14 @@ anything trains; curiosity.trainer.train runs it and records it in MLflow.
 """
 
 import logging
+import os
 import signal
 import sys
+import traceback
 
 import hydra
 from omegaconf import DictConfig
+from omegaconf.errors import OmegaConfBaseException
 
 from curiosity import process
 from curiosity.config import ConfigError
@@ -125,22 +128,34 @@ def message(err: BaseException) -> str:
     return stop_reason(err) if isinstance(err, Preempted | KeyboardInterrupt) else str(err) or type(err).__name__
 
 
-def bad_composition(stop: SystemExit) -> bool:
-    """Hydra's own report of a command line or config file that does not compose, which exits 1."""
+def composition_error(err: BaseException | None) -> bool:
+    """Whether Hydra could not compose the command line or a config file: bad input, not a bug."""
     from hydra.errors import ConfigCompositionException, OverrideParseException, SearchPathException
 
-    # Hydra calls sys.exit(1) inside its `except`, so the error it printed is the exit's context.
-    return stop.code == 1 and isinstance(stop.__context__, ConfigCompositionException | OverrideParseException |
-                                         SearchPathException)  # fmt: skip
+    return isinstance(err, ConfigCompositionException | OverrideParseException | SearchPathException)
+
+
+def bad_composition() -> None:
+    print("bad input: the command line does not compose (above); nothing was started", file=sys.stderr)
+    sys.exit(EXIT_BAD_INPUT)
 
 
 if __name__ == "__main__":
+    # An unknown option (feat=nope), a value of the wrong type (feat.dim=abc), a sweep file that does not
+    # exist: Hydra says which, and the valid choices, then exits 1; the status is the bad-input one.
     try:
         main()
     except SystemExit as stop:
-        if not bad_composition(stop):
+        if stop.code != 1 or not composition_error(stop.__context__):  # Hydra exits inside its `except`
             raise
-        # An unknown option (feat=nope), a value of the wrong type (feat.dim=abc), a sweep file that does
-        # not exist: Hydra has said which, and the valid choices; the status is the bad-input one.
-        print("bad input: the command line does not compose (above); nothing was started", file=sys.stderr)
-        sys.exit(EXIT_BAD_INPUT)
+        bad_composition()
+    except Exception as err:
+        # Hydra raises it instead with HYDRA_FULL_ERROR=1, or when a tracer (a debugger, coverage) is on.
+        if not composition_error(err):
+            raise
+        if os.environ.get("HYDRA_FULL_ERROR") == "1":
+            traceback.print_exc()
+        else:  # in Hydra's own words
+            print(err, *([err.__cause__] if isinstance(err.__cause__, OmegaConfBaseException) else []), sep="\n",
+                  file=sys.stderr)  # fmt: skip
+        bad_composition()

@@ -19,7 +19,7 @@ import torch
 
 from curiosity.config import Config
 from curiosity.state import TrainingState
-from curiosity.tracking import DiskFull, Tracker, TrackingOutage, full_disk
+from curiosity.tracking import DiskFull, LeaseLost, Tracker, TrackingOutage, full_disk
 
 log = logging.getLogger(__name__)
 
@@ -93,6 +93,7 @@ class Saver:
         """After the last update: the run cannot finish before its checkpoint and metrics reach the store."""
         while self.outage_since is not None and self.last_good is not None:
             time.sleep(max(1.0, min(RETRY_S, self.outage_limit / 10)))
+            self.check_lease()
             self.save(self.last_good)
             self.check_outage()
 
@@ -141,6 +142,11 @@ class Saver:
             self.spool.save(ckpt)
         except OSError as spool_err:
             log.error("could not write the local checkpoint %s either: %s", self.spool.path, spool_err)
+
+    def check_lease(self) -> None:
+        """Stop at once, the state in the spool, if this launch lost its run's lease (Lease.lost says how)."""
+        if self.tracker.lease is not None and self.tracker.lease.lost:
+            raise LeaseLost(f"{self.tracker.lease.lost}; {self.keep_locally()}")
 
     def keep_locally(self) -> str:
         """The last completed update to the spool only (the run may have another trainer now); says where."""

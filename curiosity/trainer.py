@@ -187,8 +187,7 @@ def run_loop(cfg: Config, state: TrainingState, tracker: Tracker, device: torch.
             state.curve.append(row)
             saver.completed(final=update == num_updates)
             report(bar, row, batch)
-            if tracker.lease is not None and tracker.lease.lost:
-                raise LeaseLost(f"{tracker.lease.lost}; {saver.keep_locally()}")
+            saver.check_lease()
         saver.wait_for_store()
     except LeaseLost:
         raise  # its state is in the spool; the store's run may be another launch's now

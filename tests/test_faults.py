@@ -360,7 +360,15 @@ def test_a_live_lease_is_respected_and_a_dead_one_is_not(store):
 
 
 def test_two_launches_of_one_sweep_share_its_parent_run_and_not_an_output_directory(tmp_path, empty_store):
-    cmd = [sys.executable, str(ROOT / "run.py"), "-m", "scale=smoke", "scale.total_steps=128", "progress=false"]
+    cmd = [
+        sys.executable,
+        str(ROOT / "run.py"),
+        "-m",
+        "scale=smoke",
+        "scale.total_steps=128",
+        "progress=false",
+        "hydra/launcher=basic",
+    ]  # the launches race for the parent run and the output dir, not their launcher's
     env = {**os.environ, "HYDRA_FULL_ERROR": "0"}
     procs = [subprocess.Popen(cmd, cwd=tmp_path, env=env, text=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
              for _ in range(2)]  # fmt: skip

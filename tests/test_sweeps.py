@@ -143,7 +143,7 @@ def test_parallel_sweep_then_rerun_creates_nothing(tmp_path, empty_store):
     assert "**env.game**: Pong, Breakout" in note and "4 jobs" in note
     print(f"4-job parallel sweep: {elapsed:.1f} s")
 
-    again = cli(PARALLEL, cwd=tmp_path)
+    again = cli([*SWEEP, "hydra/launcher=basic"], cwd=tmp_path)  # another launcher: still the same sweep
     assert again.returncode == 0, again.stderr[-3000:]
     assert "sweep: 4 jobs: 4 already finished" in again.stdout
     _, parents, children_after = runs_of(empty_store)
@@ -245,7 +245,7 @@ def test_the_jobs_of_a_killed_launcher_checkpoint_and_stop_and_the_rerun_resumes
 
 @pytest.mark.slow
 def test_failed_cell_does_not_stop_the_others(tmp_path, store):
-    out = cli(["-m", "scale=smoke", "env.game=Pong,Breakot", "hydra.launcher.n_jobs=1"], cwd=tmp_path)
+    out = cli(["-m", "scale=smoke", "env.game=Pong,Breakot", "hydra/launcher=basic"], cwd=tmp_path)
     assert out.returncode != 0
     assert "sweep: 2 jobs: 1 failed, 1 finished" in out.stdout
     # The job's own overrides (Hydra leaves the hydra.* ones out), then its one-line reason.
