@@ -9,6 +9,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -17,6 +18,7 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 
 from curiosity import process
+from tests.zygote import Forked, Zygote
 
 ROOT = Path(__file__).resolve().parent.parent
 CONF = ROOT / "conf"
@@ -85,15 +87,37 @@ def empty_store(tmp_path, monkeypatch):
     return uri
 
 
-_background: list[subprocess.Popen] = []
+_background: list = []  # subprocess.Popen or zygote.Forked
+_zygote: Zygote | None = None
 
 
 def cli(args, cwd, timeout=300, env=None, **popen):
     """Run `python run.py ARGS` as a user would (in os.environ, or `env`); returns CompletedProcess
-    (or Popen with background=True)."""
+    (or a Popen-like process with background=True).
+
+    Forked from a zygote that has run.py's imports done (tests/zygote.py) where that runs exactly what a
+    fresh interpreter would; `fresh=True` (or an environment the zygote cannot give) starts one.
+    """
     env = {**(os.environ if env is None else env), "MLFLOW_DISABLE_TELEMETRY": "true", "HYDRA_FULL_ERROR": "0"}
-    cmd = [sys.executable, str(ROOT / "run.py"), *args, f"hydra.run.dir={cwd}/outputs/${{now:%H-%M-%S-%f}}"]
-    if popen.pop("background", False):
+    args = [*args, f"hydra.run.dir={cwd}/outputs/${{now:%H-%M-%S-%f}}"]
+    cmd = [sys.executable, str(ROOT / "run.py"), *args]
+    background, zygote = popen.pop("background", False), None if popen.pop("fresh", False) else zygote_for(env)
+    if zygote is not None:
+        files = Path(tempfile.mkdtemp(prefix="cli-"))
+        proc = zygote.start(args, cwd, env, files / "stdout", files / "stderr", session=background)
+        if background:
+            _background.append(proc)
+            return proc
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait(30)
+            raise
+        out, err = ((files / name).read_text() for name in ("stdout", "stderr"))
+        shutil.rmtree(files, ignore_errors=True)
+        return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
+    if background:
         # Its own process group, so a test can kill it with every worker it started.
         proc = subprocess.Popen(
             cmd, cwd=cwd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
@@ -101,6 +125,23 @@ def cli(args, cwd, timeout=300, env=None, **popen):
         _background.append(proc)
         return proc
     return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def zygote_for(env: dict[str, str]) -> Zygote | None:
+    """This worker's zygote, if a child of it would run with `env` as a fresh interpreter would; under
+    coverage never (its tracer would be forked with the zygote's data file)."""
+    global _zygote
+    coverage = sys.modules.get("coverage")  # loaded by pytest-cov when it measures
+    if coverage is not None and coverage.Coverage.current() is not None:
+        return None
+    if _zygote is None:
+        _zygote = Zygote(env)
+    return _zygote if _zygote.serves(env) else None
+
+
+def pytest_unconfigure(config):
+    if _zygote is not None:
+        _zygote.close()
 
 
 @pytest.fixture(autouse=True)
@@ -113,6 +154,8 @@ def _no_process_outlives_its_test():
             with contextlib.suppress(ProcessLookupError):
                 os.killpg(proc.pid, signal.SIGKILL)
             proc.wait(timeout=30)
+        if isinstance(proc, Forked):  # its stdout and stderr
+            shutil.rmtree(proc.files, ignore_errors=True)
 
 
 def run_sweep(name, *overrides, cwd, env=None):
@@ -149,14 +192,17 @@ def pytest_configure(config):
 
 
 def pytest_collection_modifyitems(session, config, items):
-    """The modules that are one xdist group (a store trained once, services started once) go first.
+    """The modules that are one xdist group (a store trained once, services started once) go first, then
+    the modules with end-to-end runs, then the rest.
 
-    Each is one worker's indivisible stretch of minutes; single tests fill the other worker meanwhile,
-    so neither waits alone at the end. A module's tests stay together and in their order, so its
-    module fixtures set up once in a serial run too.
+    Each group is one worker's indivisible stretch of minutes; single tests fill the other worker
+    meanwhile, and the second-long ones come last, so that neither worker waits alone at the end on a
+    minute-long run. A module's tests stay together and in their order, so its module fixtures set up
+    once in a serial run too.
     """
     grouped = {item.module for item in items if item.get_closest_marker("xdist_group")}
-    items.sort(key=lambda item: item.module not in grouped)  # stable: the rest keep their order
+    slow = {item.module for item in items if item.get_closest_marker("slow")}
+    items.sort(key=lambda item: (item.module not in grouped, item.module not in slow))  # stable within each
 
 
 def pytest_sessionstart(session):

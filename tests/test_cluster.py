@@ -42,16 +42,17 @@ def steps_of(client, run_id, key="perf/sps"):
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    """PostgreSQL and `mlflow server` (proxied artifacts) for the module: (its URI, the artifacts folder)."""
+    """PostgreSQL and `mlflow server` (proxied artifacts) for the module: (its URI, the artifacts folder, the
+    database's URI)."""
     root = tmp_path_factory.mktemp("server")
     with postgres() as db, mlflow_server(db, root / "artifacts") as uri:
-        yield uri, root / "artifacts"
+        yield uri, root / "artifacts", db
 
 
 @pytest.fixture(scope="module")
 def server_sweep(server, tmp_path_factory):
     """A two-job sweep on the server, launched with a password in the tracking URI (the server ignores it)."""
-    uri, _ = server
+    uri, _, _ = server
     work = tmp_path_factory.mktemp("server-sweep")
     secret_uri = uri.replace("http://", "http://alice:s3cr3t-pw@")
     env = {k: v for k, v in os.environ.items() if k != "MLFLOW_TRACKING_URI"}
@@ -63,7 +64,7 @@ def server_sweep(server, tmp_path_factory):
 
 
 def test_a_sweep_on_a_tracking_server_on_postgresql_records_there_and_nowhere_else(server, server_sweep):
-    uri, artifacts = server
+    uri, artifacts, _ = server
     out, work = server_sweep
     client, [parent], children = runs_in(uri, "server-sweep")
     assert len(children) == 2 and all(r.info.status == "FINISHED" for r in children)
@@ -84,7 +85,7 @@ def files_under(*roots: Path):
 
 
 def test_a_password_in_the_tracking_uri_shows_up_nowhere(server, server_sweep, tmp_path):
-    uri, _ = server
+    uri, _, _ = server
     out, work = server_sweep
     client, parents, children = runs_in(uri, "server-sweep")
     runs = parents + children
@@ -98,8 +99,32 @@ def test_a_password_in_the_tracking_uri_shows_up_nowhere(server, server_sweep, t
     assert not leaks, leaks
 
 
+def test_the_analysis_reads_the_database_itself_and_refuses_one_without_mlflow_writing_nothing(server, server_sweep):
+    import sqlalchemy
+
+    from analysis.store import NotAStore, open_store
+
+    _, _, db = server
+    client = open_store(db)  # the server's runs, read from its database without the server
+    exp = client.get_experiment_by_name("server-sweep")
+    assert len(client.search_runs([exp.experiment_id])) == 3  # the parent and its two jobs
+    admin = sqlalchemy.create_engine(db.rsplit("/", 1)[0] + "/postgres", isolation_level="AUTOCOMMIT")
+    with admin.connect() as conn:
+        conn.execute(sqlalchemy.text("CREATE DATABASE other_program"))
+    other = db.rsplit("/", 1)[0] + "/other_program"
+    with pytest.raises(NotAStore, match="has no MLflow tables"):
+        open_store(other)
+    engine = sqlalchemy.create_engine(other)
+    with engine.connect() as conn:
+        assert sqlalchemy.inspect(conn).get_table_names() == []  # refused, and left as it was
+    engine.dispose()
+    with pytest.raises(NotAStore, match=r"cannot read the database postgresql://postgres@127\.0\.0\.1:\d+/nowhere"):
+        open_store(db.rsplit("/", 1)[0] + "/nowhere")
+    admin.dispose()
+
+
 def test_two_launches_of_one_new_run_on_a_server_one_trains_it_and_the_other_steps_back(server, tmp_path):
-    uri, _ = server
+    uri, _, _ = server
     args = ["scale=smoke", *PLUMBING, "scale.total_steps=768", "checkpoint_minutes=0", "progress=false", "seed=5",
             "tracking=server", f"tracking.uri={uri}", "tracking.experiment=two-launches"]  # fmt: skip
     env = {k: v for k, v in os.environ.items() if k != "MLFLOW_TRACKING_URI"}

@@ -360,20 +360,11 @@ def test_a_live_lease_is_respected_and_a_dead_one_is_not(store):
 
 
 def test_two_launches_of_one_sweep_share_its_parent_run_and_not_an_output_directory(tmp_path, empty_store):
-    cmd = [
-        sys.executable,
-        str(ROOT / "run.py"),
-        "-m",
-        "scale=smoke",
-        "scale.total_steps=128",
-        "progress=false",
-        "hydra/launcher=basic",
-    ]  # the launches race for the parent run and the output dir, not their launcher's
-    env = {**os.environ, "HYDRA_FULL_ERROR": "0"}
-    procs = [subprocess.Popen(cmd, cwd=tmp_path, env=env, text=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-             for _ in range(2)]  # fmt: skip
-    outputs = [p.communicate(timeout=300)[0] for p in procs]
-    assert [p.returncode for p in procs] == [0, 0], outputs
+    # The launches race for the parent run and the output dir, not their launcher's.
+    args = ["-m", "scale=smoke", "scale.total_steps=128", "progress=false", "hydra/launcher=basic"]
+    procs = [cli(args, cwd=tmp_path, background=True) for _ in range(2)]
+    codes = [p.wait(timeout=300) for p in procs]
+    assert codes == [0, 0], [log.read_text()[-2000:] for log in tmp_path.rglob("*.log")]
     sweep_dirs = sorted((tmp_path / "multirun").glob("*/*"))
     assert len(sweep_dirs) == 2  # Hydra's default names (to the second) would have given both the same one
     parents = {(d / "mlflow_parent_run_id").read_text() for d in sweep_dirs}
