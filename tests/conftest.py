@@ -18,7 +18,7 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 
 from curiosity import process
-from tests.zygote import Forked, Zygote
+from tests.zygote import Forked, Zygote, under_coverage
 
 ROOT = Path(__file__).resolve().parent.parent
 CONF = ROOT / "conf"
@@ -98,7 +98,7 @@ def cli(args, cwd, timeout=300, env=None, **popen):
     Forked from a zygote that has run.py's imports done (tests/zygote.py) where that runs exactly what a
     fresh interpreter would; `fresh=True` (or an environment the zygote cannot give) starts one.
     """
-    env = {**(os.environ if env is None else env), "MLFLOW_DISABLE_TELEMETRY": "true", "HYDRA_FULL_ERROR": "0"}
+    env = cli_env(env)
     args = [*args, f"hydra.run.dir={cwd}/outputs/${{now:%H-%M-%S-%f}}"]
     cmd = [sys.executable, str(ROOT / "run.py"), *args]
     background, zygote = popen.pop("background", False), None if popen.pop("fresh", False) else zygote_for(env)
@@ -127,12 +127,16 @@ def cli(args, cwd, timeout=300, env=None, **popen):
     return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
 
 
+def cli_env(env=None) -> dict[str, str]:
+    """The environment of a `cli()` run: `env` (default os.environ), no telemetry, Hydra's short errors."""
+    return {**(os.environ if env is None else env), "MLFLOW_DISABLE_TELEMETRY": "true", "HYDRA_FULL_ERROR": "0"}
+
+
 def zygote_for(env: dict[str, str]) -> Zygote | None:
     """This worker's zygote, if a child of it would run with `env` as a fresh interpreter would; under
-    coverage never (its tracer would be forked with the zygote's data file)."""
+    coverage never."""
     global _zygote
-    coverage = sys.modules.get("coverage")  # loaded by pytest-cov when it measures
-    if coverage is not None and coverage.Coverage.current() is not None:
+    if under_coverage():
         return None
     if _zygote is None:
         _zygote = Zygote(env)

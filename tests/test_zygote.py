@@ -5,25 +5,20 @@ from __future__ import annotations
 
 import os
 import signal
-import sys
 import time
 from pathlib import Path
 
 import pytest
 
 from tests import conftest
-from tests.conftest import cli, zygote_for
-
-
-def cli_env() -> dict[str, str]:
-    return {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true", "HYDRA_FULL_ERROR": "0"}
+from tests.conftest import cli, cli_env, zygote_for
+from tests.zygote import under_coverage
 
 
 @pytest.fixture
 def zygote(store):
     """This worker's zygote, asked for in the fixture's phase of the test (pytest's variables differ)."""
-    coverage = sys.modules.get("coverage")
-    if coverage is not None and coverage.Coverage.current() is not None:
+    if under_coverage():
         pytest.skip("no zygote under coverage: every run is a fresh interpreter")
     found = zygote_for(cli_env())
     # Else every later run of this worker pays for its imports again: which variable changed since it started?

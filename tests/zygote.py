@@ -1,7 +1,7 @@
 """`python run.py ARGS` for the tests, without paying for its imports each time.
 
 A process that trains imports torch, torch._dynamo (the optimiser loads it on its first step) and MLflow
-before its first step: 7-10 s on 2 cores, and the suite starts some 80 of them. This is a zygote (as
+before its first step: 7-10 s on 2 cores, and most end-to-end tests start one or more. This is a zygote (as
 Android's and Chromium's): one process per xdist worker imports what run.py imports, then, for each
 run, forks a child that runs run.py as `__main__` with the run's argv, cwd, environment and files for
 stdout and stderr, and reports its exit status. The child is a process of its own (its own pid, its own
@@ -12,8 +12,8 @@ atexit handlers run, files flushed) without tearing down each module, which in a
 page of the zygote's heap. What the child starts (env workers, joblib's workers) starts fresh, as ever.
 
 Used by conftest.cli() where that is exact: not under coverage (whose tracer would be forked), and only
-for an environment that differs from the zygote's in what is read when used, not at import time
-(MLflow's and Hydra's variables: the store, the HTTP retries). Anything else gets a fresh interpreter.
+for an environment that differs from the zygote's in variables no preloaded module reads at import
+(READ_WHEN_USED below). Anything else gets a fresh interpreter.
 
 Protocol: one JSON request a line on stdin ({argv, cwd, env, out, err, rc, session}), one line back
 with the child's pid; the exit status (as subprocess reports it: -N for signal N) is written to `rc` once
@@ -68,6 +68,7 @@ def child(request: dict, factory) -> None:
         os.setsid()
     devnull = os.open(os.devnull, os.O_RDONLY)
     os.dup2(devnull, 0)
+    os.close(devnull)
     for fd, path in ((1, request["out"]), (2, request["err"])):
         out = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         os.dup2(out, fd)
@@ -159,6 +160,12 @@ READ_WHEN_USED = ("MLFLOW_", "_MLFLOW_", "HYDRA_FULL_ERROR", "CURIOSITY_PARENT_R
                   "TORCHINDUCTOR_CACHE_DIR", "PYTEST_CURRENT_TEST")  # fmt: skip
 
 
+def under_coverage() -> bool:
+    """Whether pytest-cov measures this process (its tracer would be forked with the zygote's data file)."""
+    coverage = sys.modules.get("coverage")
+    return coverage is not None and coverage.Coverage.current() is not None
+
+
 class Forked:
     """The part of subprocess.Popen the tests use (pid, poll, wait, returncode), for a zygote's child."""
 
@@ -199,7 +206,7 @@ class Zygote:
 
     def differences(self, env: dict[str, str]) -> list[str]:
         """The variables, read at import, whose values in `env` are not the zygote's."""
-        keys = (set(env) | set(self.env)) - {k for k in set(env) | set(self.env) if k.startswith(READ_WHEN_USED)}
+        keys = {k for k in set(env) | set(self.env) if not k.startswith(READ_WHEN_USED)}
         return sorted(k for k in keys if env.get(k) != self.env.get(k))
 
     def start(self, argv: list[str], cwd, env: dict[str, str], out: Path, err: Path, session: bool) -> Forked:
