@@ -1,8 +1,8 @@
 """Entry point: python run.py [env=atari env.game=<Game>] [feat=rf|idf|vae|pixels] [agent=...] [scale=...].
 
 Hydra composes conf/config.yaml with the command-line overrides (with -m, or an env set such as
-env=atari48, one job per cell of the grid); curiosity.validation checks each job's config before
-anything trains; curiosity.trainer.train runs it and records it in MLflow.
+env=atari48, one job per cell of the grid); curiosity.study.validation checks each job's config before
+anything trains; curiosity.run.trainer.train runs it and records it in MLflow.
 """
 
 import logging
@@ -16,9 +16,9 @@ from omegaconf import DictConfig
 from omegaconf.errors import OmegaConfBaseException
 
 from curiosity import process
-from curiosity.config import ConfigError
-from curiosity.cores import available_cores, is_multirun, share_machine
-from curiosity.validation import validate
+from curiosity.process import available_cores
+from curiosity.study.cores import is_multirun, share_machine
+from curiosity.study.validation import validate
 
 # The process set-up (curiosity/process.py), before torch loads: here, at the top, for the run itself,
 # each submitit and Ray worker (which then composes its job's config from the ConfigStore) and each
@@ -28,7 +28,7 @@ try:
     process.configure()
 except ValueError as err:  # CURIOSITY_MALLOC names no allocator mode
     print(err, file=sys.stderr)
-    sys.exit(2)  # bad input (EXIT_BAD_INPUT), before anything runs
+    sys.exit(2)  # bad input (curiosity/run/errors.py: EXIT_BAD_INPUT), before anything runs
 
 # The env workers are spawned processes, and spawn imports this module again in each of them: so
 # MLflow (with pandas and pyarrow) and torch load inside the functions below, never at the top, and a
@@ -36,20 +36,11 @@ except ValueError as err:  # CURIOSITY_MALLOC names no allocator mode
 
 log = logging.getLogger("curiosity")
 
-# What a single run's exit status means (a multirun job records the same in its outcome.json instead).
-EXIT_BAD_INPUT = 2  # the config, the store or a checkpoint cannot train: the message says why
-EXIT_DIVERGED = 3  # a loss, reward or parameter stopped being finite; the last good checkpoint is kept
-EXIT_LEASE_LOST = 4  # the run's lease could not be renewed past tracking.lease_seconds; the state is on local disk
-EXIT_DISK_FULL = 74  # EX_IOERR: a checkpoint did not fit; the last saved one is kept; free space, run it again
-EXIT_OUTAGE = 75  # EX_TEMPFAIL: the tracking store stayed down; the state is on local disk; run it again later
-EXIT_SIGTERM = 128 + signal.SIGTERM  # preempted: checkpointed, resumable; run the same command again
-EXIT_SIGINT = 128 + signal.SIGINT
-
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="config")
 def main(cfg: DictConfig) -> str:
     process.configure()  # once per process: a no-op where the import above already did it
-    from curiosity.sweep import scrub_hydra_files, stop_with_the_launcher
+    from curiosity.study.sweep import scrub_hydra_files, stop_with_the_launcher
 
     scrub_hydra_files()
     with stop_with_the_launcher():
@@ -57,7 +48,7 @@ def main(cfg: DictConfig) -> str:
 
 
 def run_job(cfg: DictConfig) -> str:
-    from curiosity.sweep import dry_run, parent_run_id, record_outcome
+    from curiosity.study.sweep import dry_run, parent_run_id, record_outcome
 
     typed, cost = None, None
     try:
@@ -65,7 +56,7 @@ def run_job(cfg: DictConfig) -> str:
         if typed.dry_run:
             status, cost = dry_run(typed)
         else:
-            from curiosity.trainer import train  # torch loads only once the config is known to be good
+            from curiosity.run.trainer import train  # torch loads only once the config is known to be good
 
             status = train(typed, parent_run_id())
     except BaseException as err:
@@ -76,54 +67,38 @@ def run_job(cfg: DictConfig) -> str:
 
 
 def stopped(err: BaseException, typed) -> str:
-    """One line saying why, and the exit status (single run) or the outcome (multirun job) that goes with it."""
-    from curiosity.sweep import record_outcome
-    from curiosity.tracking import (
-        CheckpointError,
-        DiskFull,
-        Diverged,
-        LeaseLost,
-        Preempted,
-        RunInProgress,
-        TrackingOutage,
-    )
+    """One line saying why, and the exit status (single run) or the outcome (multirun job) that goes with it.
 
-    expected = (ConfigError, RunInProgress, CheckpointError, Diverged, TrackingOutage, DiskFull, LeaseLost, Preempted,
-                KeyboardInterrupt)  # fmt: skip
-    if not isinstance(err, expected) and not isinstance(err, Exception):
+    Each expected stop's outcome and exit status: curiosity/run/errors.py, STOPS."""
+    from curiosity.run.errors import Outcome, Preempted, how_it_stops
+    from curiosity.study.sweep import record_outcome
+
+    stop = how_it_stops(err)
+    if stop is None and not isinstance(err, Exception):
         raise err  # SystemExit and the like: not ours to report
-    status = {RunInProgress: "busy", TrackingOutage: "outage", DiskFull: "disk full", LeaseLost: "lease lost",
-              Preempted: "preempted", KeyboardInterrupt: "interrupted"}.get(type(err), "failed")  # fmt: skip
     if not is_multirun():
-        if not isinstance(err, expected):
+        if stop is None:
             raise err  # a bug: the traceback is the report
         log.error("%s", message(err))
-        code = {
-            Diverged: EXIT_DIVERGED,
-            TrackingOutage: EXIT_OUTAGE,
-            DiskFull: EXIT_DISK_FULL,
-            LeaseLost: EXIT_LEASE_LOST,
-            Preempted: EXIT_SIGTERM,
-            KeyboardInterrupt: EXIT_SIGINT,
-        }
-        sys.exit(code.get(type(err), EXIT_BAD_INPUT))
+        sys.exit(stop.exit_code)
     # One failed cell must not stop the sweep; the sweep's summary lists it at the end.
-    if isinstance(err, expected):
-        log.error("job %s: %s", status, message(err))
+    if stop is not None:
+        log.error("job %s: %s", stop.outcome, message(err))
     else:
         log.exception("job failed")
-    record_outcome(status, typed, err)
+    outcome = stop.outcome if stop is not None else Outcome.FAILED
+    record_outcome(outcome, typed, err)
     if isinstance(err, KeyboardInterrupt):
         raise err  # Ctrl-C stops the whole sweep
     if isinstance(err, Preempted) and err.requeue is not None:
         log.info("checkpoint saved; submitit requeues the job, which resumes the run")
         err.requeue(signal.SIGUSR2, None)  # requeues the SLURM job, then exits
-    return status
+    return outcome
 
 
 def message(err: BaseException) -> str:
     """The last line: a signal's stop as its run's tag says it, anything else as raised."""
-    from curiosity.tracking import Preempted, stop_reason
+    from curiosity.run.errors import Preempted, stop_reason
 
     return stop_reason(err) if isinstance(err, Preempted | KeyboardInterrupt) else str(err) or type(err).__name__
 
@@ -136,6 +111,8 @@ def composition_error(err: BaseException | None) -> bool:
 
 
 def bad_composition() -> None:
+    from curiosity.run.errors import EXIT_BAD_INPUT
+
     print("bad input: the command line does not compose (above); nothing was started", file=sys.stderr)
     sys.exit(EXIT_BAD_INPUT)
 

@@ -17,7 +17,8 @@ from analysis.report import build, log_to_parents
 from analysis.status import cell_states, report
 from analysis.store import open_store
 from curiosity import process
-from curiosity.schema import redact
+from curiosity.process import redact
+from curiosity.schema import ENV_TAG
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -32,7 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--tracking-uri", default=None, help="default: $MLFLOW_TRACKING_URI, else sqlite:///<cwd>/mlflow.db"
     )
-    parser.add_argument("--filter", default=None, help="an MLflow filter string, e.g. \"tags.env = 'Pong'\"")
+    parser.add_argument("--filter", default=None, help=f"an MLflow filter string, e.g. \"tags.{ENV_TAG} = 'Pong'\"")
     parser.add_argument("--cache", type=Path, default=Path(".cache/analysis"), help="Parquet cache of curves")
     parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples for confidence intervals")
     parser.add_argument("--pdf", action="store_true", help="also write each figure as a PDF (for a paper)")

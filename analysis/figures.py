@@ -24,11 +24,26 @@ from matplotlib.ticker import MaxNLocator  # noqa: E402
 from analysis.load import Study  # noqa: E402
 from analysis.stats import grid_of, iqm, mean_se, normalize, on_grid, stratified_bootstrap_ci  # noqa: E402
 from analysis.tables import RANDOM, RETURN, normalisation  # noqa: E402
+from curiosity.schema import (  # noqa: E402
+    BOUNCES,
+    DISPLACEMENT,
+    DISTANCE,
+    EXT_LENGTH_MEAN,
+    EXT_RETURN_BEST,
+    EXT_RETURN_MEAN,
+    EXT_ROLLOUT_REWARD,
+    LEVELS,
+    ROOMS_PER_EPISODE,
+    SUCCESS,
+    TV_PRESSES,
+    VISITED_ROOMS,
+    env_metric,
+)
 
 COLORS = {"pixels": "tab:green", "rf": "tab:blue", "idf": "tab:orange", "vae": "tab:purple",
           "random": "tab:gray", "extrinsic": "tab:red", "ext_int": "tab:brown"}  # fmt: skip
-LABELS = {"ext/return_mean": "extrinsic return", "ext/return_best": "best extrinsic return",
-          "ext/length_mean": "episode length", "env/visited_rooms": "rooms visited"}  # fmt: skip
+LABELS = {EXT_RETURN_MEAN: "extrinsic return", EXT_RETURN_BEST: "best extrinsic return",
+          EXT_LENGTH_MEAN: "episode length", env_metric(VISITED_ROOMS): "rooms visited"}  # fmt: skip
 ORDER = ["pixels", "rf", "idf", "vae", "extrinsic", "ext_int", "random"]
 
 
@@ -237,30 +252,31 @@ class FigureSpec:
 
 FIGURES = [
     FigureSpec("returns", "Mean extrinsic return vs frames, one panel per environment (Figure 2; the 48-game "
-               "figure; Mario's generalisation figure)", panels, {"metric": "ext/return_mean"}),
-    FigureSpec("best_returns", "Best extrinsic return so far (appendix)", panels, {"metric": "ext/return_best"}),
+               "figure; Mario's generalisation figure)", panels, {"metric": EXT_RETURN_MEAN}),
+    FigureSpec("best_returns", "Best extrinsic return so far (appendix)", panels, {"metric": EXT_RETURN_BEST}),
     FigureSpec("episode_lengths", "Mean episode length (appendix; two-player Pong's rally length)", panels,
-               {"metric": "ext/length_mean"}),
+               {"metric": EXT_LENGTH_MEAN}),
     FigureSpec("rooms", "Rooms visited so far, over all episodes (Montezuma's Revenge, the 3-D maze)", panels,
-               {"metric": "env/visited_rooms"}),
-    FigureSpec("levels", "Mario levels reached", panels, {"metric": "env/levels"}),
+               {"metric": env_metric(VISITED_ROOMS)}),
+    FigureSpec("levels", "Mario levels reached", panels, {"metric": env_metric(LEVELS)}),
     FigureSpec("success", "3-D maze: share of the last 100 episodes that reached the goal", panels,
-               {"metric": "env/success"}),
-    FigureSpec("maze_rooms", "3-D maze: rooms entered per episode (of 9)", panels, {"metric": "env/rooms_per_episode"}),
+               {"metric": env_metric(SUCCESS)}),
+    FigureSpec("maze_rooms", "3-D maze: rooms entered per episode (of 9)", panels,
+               {"metric": env_metric(ROOMS_PER_EPISODE)}),
     FigureSpec("tv_presses", "3-D maze with the noisy TV: channel changes per episode", panels,
-               {"metric": "env/tv_presses"}),
+               {"metric": env_metric(TV_PRESSES)}),
     FigureSpec("bounces", "Juggling: bounces on the paddle per episode, last 100 episodes (the paper's Juggling "
-               "figure)", panels, {"metric": "env/bounces"}),
+               "figure)", panels, {"metric": env_metric(BOUNCES)}),
     FigureSpec("rollout_bounces", "Juggling: bounces on the paddle per env in each rollout", panels,
-               {"metric": "ext/rollout_reward"}, plays("Juggling")),
+               {"metric": EXT_ROLLOUT_REWARD}, plays("Juggling")),
     FigureSpec("distance", "Ant: distance travelled along the track per episode (metres, last 100 episodes)", panels,
-               {"metric": "env/distance"}),
+               {"metric": env_metric(DISTANCE)}),
     FigureSpec("displacement", "Ant: distance from the start in any direction per episode (metres, last 100 "
-               "episodes)", panels, {"metric": "env/displacement"}),
+               "episodes)", panels, {"metric": env_metric(DISPLACEMENT)}),
     FigureSpec("iqm", "IQM of random-normalised returns across games, 95% stratified-bootstrap bands",
-               iqm_curves, {"metric": "ext/return_mean"}),
+               iqm_curves, {"metric": EXT_RETURN_MEAN}),
     FigureSpec("returns_by_updates", "Extrinsic return vs gradient updates, one line per env count (Mario with "
-               "large batch)", panels, {"metric": "ext/return_mean", "x": "grad_updates"}, varies("scale.num_envs")),
+               "large batch)", panels, {"metric": EXT_RETURN_MEAN, "x": "grad_updates"}, varies("scale.num_envs")),
     FigureSpec("best_returns_by_updates", "Best extrinsic return vs gradient updates (appendix, large batch)",
-               panels, {"metric": "ext/return_best", "x": "grad_updates"}, varies("scale.num_envs")),
+               panels, {"metric": EXT_RETURN_BEST, "x": "grad_updates"}, varies("scale.num_envs")),
 ]  # fmt: skip

@@ -1,24 +1,19 @@
 """From MLflow to tidy pandas frames: one row per run, and a long table of learning curves.
 
-Relies on the tracking schema in the README: tags env, feat, agent, seed, sweep, run_key; params
-are the flattened config; each run's curve is the artifact curves/curve.csv (metric history is the
-fallback). Curves are cached as Parquet, keyed by run id and the run's last update, so a second
-pass over a study reads nothing from the server.
+Relies on the run schema (curiosity/schema.py; docs/schema.md): tags env, feat, agent, seed,
+sweep, run_key; params are the flattened config; each run's curve is the artifact curves/curve.csv
+(analysis/curves.py reads and caches them). Which runs count, and why the others do not, is
+analysis/checks.py.
 """
 
 from __future__ import annotations
 
 import hashlib
-import itertools
 import json
 import logging
 import re
-import socket
-import tempfile
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from urllib.parse import unquote, urlsplit
 
 import numpy as np
 import pandas as pd
@@ -26,16 +21,24 @@ from mlflow import MlflowClient
 from mlflow.entities import Run
 from mlflow.exceptions import MlflowException
 
+from analysis.checks import check, count_once, drop_broken_runs, missing_cells, separate_settings, silent_runs
+from analysis.curves import load_curves
 from analysis.store import open_store, quoted
-from curiosity.process import alive
 from curiosity.schema import (
+    AGENT_TAG,
     ALSO_IN_SWEEP_TAG,
-    CHECKPOINT_TAG,
-    CURVE_ARTIFACT,
-    CURVE_INDEX,
+    ENV_TAG,
+    ERROR_TAG,
+    FEAT_TAG,
+    IS_SWEEP_TAG,
     LEASE_EXPIRES_TAG,
     LEASE_TAG,
+    PARENT_TAG,
+    RUN_KEY_TAG,
+    SCALE_TAG,
+    SEED_TAG,
     STOP_REASON_TAG,
+    SWEEP_TAG,
     VOLATILE_KEYS,
     TrackingConfig,
     tracking_uri,
@@ -43,10 +46,11 @@ from curiosity.schema import (
 
 log = logging.getLogger(__name__)
 
+
+log = logging.getLogger(__name__)
+
+
 RUN_ID = re.compile(r"^[0-9a-f]{32}$")
-RETURN_METRIC = "ext/return_mean"  # the tables' default metric: a run whose final value is NaN is left out
-# Group options on the command line map to these params (each option file sets them to its own name).
-GROUP_PARAMS = {"feat": "feat.kind", "agent": "agent.name", "scale": "scale.name"}
 
 
 @dataclass
@@ -97,19 +101,23 @@ def resolve_target(client: MlflowClient, target: str) -> tuple[list[Run], str, R
     ids = [e.experiment_id for e in experiments]
     if RUN_ID.match(target):
         parent = _sweep_parent(client, target)
-        runs = client.search_runs(ids, f"tags.mlflow.parentRunId = '{target}'", max_results=50000)
-        return runs + _shared_runs(client, ids, [target]), parent.data.tags.get("sweep", target), parent
+        runs = client.search_runs(ids, f"tags.{PARENT_TAG} = '{target}'", max_results=50000)
+        return runs + _shared_runs(client, ids, [target]), parent.data.tags.get(SWEEP_TAG, target), parent
     if ids:
-        parents = client.search_runs(ids, f"tags.sweep = {quoted(target)} and tags.is_sweep = 'true'")
+        parents = client.search_runs(ids, f"tags.{SWEEP_TAG} = {quoted(target)} and tags.{IS_SWEEP_TAG} = 'true'")
         if parents:
-            runs = client.search_runs(ids, f"tags.sweep = {quoted(target)}", max_results=50000)
+            runs = client.search_runs(ids, f"tags.{SWEEP_TAG} = {quoted(target)}", max_results=50000)
             runs += _shared_runs(client, ids, [p.info.run_id for p in parents])
-            return [r for r in runs if r.data.tags.get("is_sweep") != "true"], target, parents[0]
+            return [r for r in runs if r.data.tags.get(IS_SWEEP_TAG) != "true"], target, parents[0]
     experiment = client.get_experiment_by_name(target)
     if experiment is not None:
         runs = client.search_runs([experiment.experiment_id], max_results=50000)
-        return [r for r in runs if r.data.tags.get("is_sweep") != "true"], target, None
-    sweeps = sorted({r.data.tags["sweep"] for r in client.search_runs(ids, "tags.is_sweep = 'true'")}) if ids else []
+        return [r for r in runs if r.data.tags.get(IS_SWEEP_TAG) != "true"], target, None
+    sweeps = (
+        sorted({r.data.tags[SWEEP_TAG] for r in client.search_runs(ids, f"tags.{IS_SWEEP_TAG} = 'true'")})
+        if ids
+        else []
+    )
     raise SystemExit(
         f"no sweep, parent run or experiment named {target!r} in {client.tracking_uri}. "
         f"Sweeps: {', '.join(sweeps) or 'none'}. Experiments: {', '.join(e.name for e in experiments) or 'none'}"
@@ -132,10 +140,10 @@ def _sweep_parent(client: MlflowClient, run_id: str) -> Run:
     except MlflowException:
         raise SystemExit(f"no run {run_id} in {client.tracking_uri}") from None
     tags = run.data.tags
-    if tags.get("is_sweep") == "true":
+    if tags.get(IS_SWEEP_TAG) == "true":
         return run
-    if tags.get("mlflow.parentRunId"):
-        sweep = tags.get("sweep") or tags["mlflow.parentRunId"]
+    if tags.get(PARENT_TAG):
+        sweep = tags.get(SWEEP_TAG) or tags[PARENT_TAG]
         raise SystemExit(f"run {run_id} is one job of sweep {sweep!r}: analyse the sweep (python -m analysis {sweep})")
     experiment = client.get_experiment(run.info.experiment_id).name
     raise SystemExit(
@@ -143,61 +151,29 @@ def _sweep_parent(client: MlflowClient, run_id: str) -> Run:
     )
 
 
-def count_once(runs: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
-    """Finished runs of one (env, method, seed, setting) count once, never as extra seeds: the earliest is kept
-    (of two that started at the same moment, the one that ended first, and the line says so).
-
-    Called once the broken runs are gone (`drop_broken_runs`), so a short or NaN copy never displaces a
-    complete one. The same run_key twice is one experiment recorded twice (pooled studies, a copied
-    store); different run_keys for the same settings are a conflict (e.g. runs made by different code
-    versions), reported.
-    """
-    finished = runs[runs.status == "FINISHED"]
-    dropped, issues = [], []
-    for (env, method, seed, _), group in finished.groupby(["env", "method", "seed", "setting"]):
-        if len(group) < 2:
-            continue
-        group = group.sort_values(["start_time", "end_time", "run_id"])
-        kept, rest = group.iloc[0], group.iloc[1:]
-        dropped += list(rest.index)
-        others = ", ".join(rest.run_id)
-        tie = " (started at the same moment as another: the one that ended first)" * bool(
-            (rest.start_time == kept.start_time).any()
-        )
-        if (rest.run_key == kept.run_key).all():
-            issues.append(f"counted once: {env}/{method} seed {seed} has {len(group)} finished runs of run_key "
-                          f"{kept.run_key}; kept {kept.run_id}{tie}, left out {others}")  # fmt: skip
-        else:
-            keys = ", ".join(sorted(set(group.run_key)))
-            issues.append(f"conflict: {env}/{method} seed {seed} has {len(group)} finished runs of one setting "
-                          f"but different run_keys ({keys}); kept the earliest, {kept.run_id}{tie}; "
-                          f"left out {others}")  # fmt: skip
-    return runs.drop(index=dropped), issues
-
-
 def run_row(run: Run) -> dict:
     tags, params = run.data.tags, run.data.params
-    agent, feat = tags.get("agent", "curiosity"), tags.get("feat", "")
+    agent, feat = tags.get(AGENT_TAG, "curiosity"), tags.get(FEAT_TAG, "")
     row = {
         "run_id": run.info.run_id,
         "run_name": run.info.run_name,
         "status": run.info.status,
-        "env": tags.get("env", ""),
+        "env": tags.get(ENV_TAG, ""),
         "feat": feat,
         "agent": agent,
         "method": method_of(agent, feat, params.get("init_from")),
-        "seed": int(tags.get("seed", params.get("seed", 0))),
-        "scale": tags.get("scale", ""),
-        "run_key": tags.get("run_key", ""),
-        "sweep": tags.get("sweep", ""),
-        "parent_run_id": tags.get("mlflow.parentRunId", ""),
+        "seed": int(tags.get(SEED_TAG, params.get("seed", 0))),
+        "scale": tags.get(SCALE_TAG, ""),
+        "run_key": tags.get(RUN_KEY_TAG, ""),
+        "sweep": tags.get(SWEEP_TAG, ""),
+        "parent_run_id": tags.get(PARENT_TAG, ""),
         "shared_with": " ".join(sorted(k.split(".", 1)[1] for k in tags if k.startswith(ALSO_IN_SWEEP_TAG[:-2]))),
         "total_steps": int(float(params.get("scale.total_steps", "nan"))) if "scale.total_steps" in params else None,
         "frame_skip": int(params.get("env.frame_skip", 1)),
         "setting": setting_of(params),
         "start_time": run.info.start_time,
         "end_time": run.info.end_time,
-        "error": tags.get("error", ""),
+        "error": tags.get(ERROR_TAG, ""),
         "stop_reason": tags.get(STOP_REASON_TAG, ""),
         "lease": tags.get(LEASE_TAG, ""),
         "lease_expires": float(tags.get(LEASE_EXPIRES_TAG) or "nan"),
@@ -205,193 +181,6 @@ def run_row(run: Run) -> dict:
     row |= {f"config.{k}": v for k, v in params.items()}
     row |= dict(run.data.metrics)
     return row
-
-
-def _cache_key(run: Run) -> str:
-    stamp = f"{run.info.end_time or 0}-{run.data.tags.get(CHECKPOINT_TAG, '')}"
-    return f"{run.info.run_id}-{hashlib.sha256(stamp.encode()).hexdigest()[:10]}.parquet"
-
-
-def load_curves(client: MlflowClient, runs: list[Run], cache: Path | None) -> pd.DataFrame:
-    """The runs' curves in one long frame. Cached per run, and once more as one file for this very set
-    of runs (each at its last update), so that analysing the same study again reads one file, not
-    one per run."""
-    if not runs:
-        return pd.DataFrame(columns=["run_id", *CURVE_INDEX, "metric", "value"])
-    keys = "\n".join(sorted(_cache_key(r) for r in runs))
-    together = cache / f"study-{hashlib.sha256(keys.encode()).hexdigest()[:16]}.parquet" if cache else None
-    if together is not None and together.exists():
-        return pd.read_parquet(together)
-    curves = pd.concat([load_curve(client, r, cache) for r in runs], ignore_index=True)
-    if together is not None:
-        curves.to_parquet(together, index=False)
-    return curves
-
-
-def load_curve(client: MlflowClient, run: Run, cache: Path | None) -> pd.DataFrame:
-    """The run's curve as a long frame (NaN points kept), from the cache, the CSV artifact, or the metric history."""
-    path = cache / _cache_key(run) if cache else None
-    if path is not None and path.exists():
-        return pd.read_parquet(path)
-    local = _local_artifact(run, CURVE_ARTIFACT)
-    try:
-        if local is not None and local.is_file():
-            wide = pd.read_csv(local)
-        else:
-            with tempfile.TemporaryDirectory() as tmp:
-                wide = pd.read_csv(client.download_artifacts(run.info.run_id, CURVE_ARTIFACT, tmp))
-    except Exception:  # older runs, or a run killed before its first checkpoint: use the metric history
-        wide = _curve_from_history(client, run)
-    # The large-batch figure's x axis: optimiser steps = updates x epochs x minibatches.
-    params = run.data.params
-    steps_per_update = int(params.get("agent.update_epochs", 1)) * int(params.get("agent.num_minibatches", 1))
-    if "update" in wide:
-        wide["grad_updates"] = wide["update"] * steps_per_update
-    index = [c for c in (*CURVE_INDEX, "grad_updates") if c in wide]
-    long = wide.melt(id_vars=index, var_name="metric", value_name="value")
-    long.insert(0, "run_id", run.info.run_id)
-    if path is not None and run.info.status != "RUNNING":
-        path.parent.mkdir(parents=True, exist_ok=True)
-        long.to_parquet(path, index=False)
-    return long
-
-
-def _local_artifact(run: Run, path: str) -> Path | None:
-    """Where the artifact lies when the run's artifacts are on this machine's disk: read in place,
-    since a download through MLflow's client costs ~80 ms a run (a minute for a 648-run study)."""
-    where = urlsplit(run.info.artifact_uri or "")
-    return Path(unquote(where.path)) / path if where.scheme in ("", "file") and where.path else None
-
-
-def _curve_from_history(client: MlflowClient, run: Run) -> pd.DataFrame:
-    points: dict[int, dict] = {}
-    for key in run.data.metrics:
-        for m in client.get_metric_history(run.info.run_id, key):
-            points.setdefault(m.step, {"step": m.step})[key] = m.value
-    wide = pd.DataFrame(sorted(points.values(), key=lambda p: p["step"]))
-    if wide.empty:
-        return pd.DataFrame(columns=list(CURVE_INDEX))
-    wide["frames"] = wide["step"] * int(run.data.params.get("env.frame_skip", 1))
-    batch = int(run.data.params.get("scale.num_envs", 1)) * int(run.data.params.get("scale.num_steps", 1))
-    wide["update"] = wide["step"] // max(1, batch)
-    return wide
-
-
-def expected_cells(parent: Run) -> list[dict[str, str]]:
-    """The grid a sweep's parent run describes: every combination of its swept values, as param values.
-
-    Sweeper params (env sets, sweep files) come first and the command line replaces them, as in
-    Hydra. Group options map to the param they set (feat=idf -> feat.kind=idf); the env group itself
-    (env=atari48) and launch-only keys are not part of a cell.
-    """
-    sources = list(json.loads(parent.data.tags.get("sweeper_params", "{}")).items())
-    sources += [o.split("=", 1) for o in parent.data.tags.get("overrides", "").split() if "=" in o]
-    axes: dict[str, list[str]] = {}
-    for key, value in sources:
-        key = key.lstrip("+~")
-        if key == "env" or key.startswith("hydra") or key.split(".")[0] in VOLATILE_KEYS:
-            continue
-        axes[GROUP_PARAMS.get(key, key)] = [v.strip() for v in str(value).split(",")]
-    return [dict(zip(axes, combo, strict=True)) for combo in itertools.product(*axes.values())]
-
-
-def _same(param: str | None, value: str) -> bool:
-    if param == value:
-        return True
-    if param is None:
-        return False
-    try:
-        return float(param) == float(value)
-    except ValueError:
-        return param.lower() == value.lower()
-
-
-def matches(row: dict, cell: dict[str, str]) -> bool:
-    """Does the run (a run_row) fill this cell of a sweep's grid (param -> value)?"""
-    # A random agent ignores feat (its run_key leaves it out), so any feat cell matches it.
-    random = row.get("config.agent.name") == "random"
-    return all(_same(row.get(f"config.{k}"), v) for k, v in cell.items() if not (random and k.startswith("feat.")))
-
-
-def _sweeps_of(row: dict) -> tuple[str, ...]:
-    """The parent runs a run counts for: its own, and each sweep that found it already finished."""
-    return (row["parent_run_id"], *row["shared_with"].split())
-
-
-def missing_cells(runs: pd.DataFrame, parents: list[Run]) -> list[str]:
-    """The cells of each sweep's grid that no run of it fills."""
-    issues = []
-    rows = runs.to_dict("records")
-    for parent in parents:
-        mine = parent.info.run_id
-        sweep = rows if len(parents) == 1 else [r for r in rows if mine in _sweeps_of(r)]
-        missing = [c for c in expected_cells(parent) if not any(matches(r, c) for r in sweep)]
-        for cell in missing:
-            issues.append("missing cell (no run): " + " ".join(f"{k}={v}" for k, v in cell.items()))
-    return issues
-
-
-def stale(row, now: float | None = None) -> str | None:
-    """Why an unfinished run is probably dead, or None while it may still be training.
-
-    Its lease says who trains it (curiosity/tracking.py: Lease): a holder on this host whose process is
-    gone is dead; elsewhere, a lease not renewed by its heartbeat (every lease_seconds / 4, on a server)
-    past its expiry is. A run without a lease tag is taken at its word.
-    """
-    host, _, rest = row.lease.partition(":")
-    if host == socket.gethostname() and rest.partition(":")[0].isdigit():
-        pid = int(rest.partition(":")[0])
-        return None if alive(pid) else f"its trainer, pid {pid} on this host, is gone"
-    if row.lease and row.lease_expires < (now or time.time()):
-        return f"lease expired {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime(row.lease_expires))}"
-    return None
-
-
-def check(runs: pd.DataFrame) -> list[str]:
-    """What a reader must know before trusting the tables: failed, stale or running cells; mixed settings."""
-    issues = []
-    for row in runs[runs.status != "FINISHED"].itertuples():
-        dead = stale(row) if row.status == "RUNNING" else None
-        if dead is not None:
-            issues.append(f"stale ({dead}): probably dead; re-launch the sweep to resume it; left out: "
-                          f"{row.run_name} ({row.run_id})")  # fmt: skip
-            continue
-        what = {"RUNNING": "still running", "FAILED": "failed", "KILLED": "killed"}.get(row.status, row.status)
-        reason = f": {row.error}" if row.error else ""
-        issues.append(f"{what}, left out: {row.run_name} ({row.run_id}){reason}")
-    finished = runs[runs.status == "FINISHED"]
-    for (env, method), group in finished.groupby(["env", "method"]):
-        if group.setting.nunique() > 1:
-            differ = _differing_config(group)
-            issues.append(f"{env}/{method}: runs with different settings ({', '.join(differ)}) are kept apart")
-    for env, group in finished.groupby("env"):
-        budgets = group.groupby("method").total_steps.first()
-        if budgets.nunique() > 1:
-            frames = int(budgets.min()) * int(group.frame_skip.iloc[0])
-            issues.append(
-                f"{env}: budgets differ between methods ({', '.join(f'{m}: {b}' for m, b in budgets.items())} agent "
-                f"steps): every comparison takes each method at the shortest, {frames:,} frames"
-            )
-    return issues
-
-
-def _differing_config(group: pd.DataFrame) -> list[str]:
-    cols = [c for c in group if c.startswith("config.") and c != "config.seed" and c.split(".")[1] not in VOLATILE_KEYS]
-    return [c[len("config.") :] for c in cols if group[c].nunique(dropna=False) > 1]
-
-
-def separate_settings(runs: pd.DataFrame) -> pd.DataFrame:
-    """Never average runs whose settings differ: label each run of a method by the config values that
-    differ between its runs of one env, e.g. 'rf (scale.num_envs=128)' and 'rf (scale.num_envs=2048)';
-    on every env alike, so one setting has one name (and one line style) throughout."""
-    runs = runs.copy()
-    for method, group in runs.groupby("method"):
-        keys = sorted({k for _, one_env in group.groupby("env") if one_env.setting.nunique() > 1
-                       for k in _differing_config(one_env)})  # fmt: skip
-        for i, row in group.iterrows() if keys else ():
-            values = ", ".join(f"{k}={row['config.' + k]}" for k in keys)
-            runs.loc[i, "method"] = f"{method} ({values})"
-    return runs
 
 
 def load_study(
@@ -431,41 +220,6 @@ def load_study(
     curves_df = curves_df[curves_df.run_id.isin(runs.run_id)]
     issues += broken + duplicates + silent_runs(runs, curves_df)
     return Study(name, runs, curves_df, issues, [p.info.run_id for p in parents], uri)
-
-
-def silent_runs(runs: pd.DataFrame, curves: pd.DataFrame) -> list[str]:
-    """The finished runs kept in the study that never finished an episode (no finite return anywhere)."""
-    finished = runs[runs.status == "FINISHED"]
-    heard = set(curves[curves.metric == RETURN_METRIC].run_id)
-    silent = finished[~finished.run_id.isin(heard)]
-    if silent.empty:
-        return []
-    names = ", ".join(sorted(silent.run_name))
-    return [f"no episode finished, so no extrinsic return, in {len(silent)} run(s): {names}"]
-
-
-def drop_broken_runs(runs: pd.DataFrame, curves: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
-    """FINISHED runs whose curve cannot stand beside the others leave the study, each listed: a curve of
-    one point (no line, no band), one that ends before the run's budget (it would cut every
-    comparison's common frame grid short), or a return that ends in NaN (its final value is unknown)."""
-    finite = curves.dropna(subset=["value"])
-    last, points = finite.groupby("run_id").step.max(), finite.groupby("run_id").step.nunique()
-    returns = curves[curves.metric == RETURN_METRIC].sort_values("step")
-    tail = returns.groupby("run_id").value.agg(lambda v: bool(v.notna().any() and pd.isna(v.iloc[-1])))
-    dropped, issues = [], []
-    for row in runs[runs.status == "FINISHED"].itertuples():
-        end, n = last.get(row.run_id), int(points.get(row.run_id, 0))
-        if tail.get(row.run_id, False):
-            issues.append(f"{RETURN_METRIC} ends in NaN, left out: {row.run_name} ({row.run_id})")
-        elif n <= 1:
-            issues.append(f"curve of {n} point{'s' * (n != 1)}, left out: {row.run_name} ({row.run_id})")
-        elif row.total_steps and end < row.total_steps:
-            issues.append(f"short run, left out: {row.run_name} ({row.run_id}) ends at step {int(end)} "
-                          f"of its budget {row.total_steps}")  # fmt: skip
-        else:
-            continue
-        dropped.append(row.Index)
-    return runs.drop(index=dropped), issues
 
 
 RUN_COLUMNS = ("run_id", "run_name", "status", "env", "feat", "agent", "method", "seed", "scale", "run_key", "sweep",

@@ -14,7 +14,8 @@ import math
 import pandas as pd
 from mlflow import MlflowClient
 
-from analysis.load import expected_cells, matches, resolve_target, run_row, stale
+from analysis.checks import expected_cells, matches, stale
+from analysis.load import resolve_target, run_row
 from curiosity.schema import ALWAYS_LOGGED
 
 STATES = ("finished", "training", "stopped", "stale", "failed", "not started")

@@ -15,7 +15,8 @@ from urllib.parse import unquote, urlsplit
 
 from mlflow import MlflowClient
 
-from curiosity.schema import TrackingConfig, redact, tracking_uri
+from curiosity.process import redact
+from curiosity.schema import TrackingConfig, tracking_uri
 
 DATABASES = ("sqlite", "postgresql", "mysql", "mssql")  # MLflow's SQLAlchemy dialects (each may name a +driver)
 SCHEMES = (*DATABASES, "http", "https", "file", "databricks")

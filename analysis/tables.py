@@ -25,8 +25,9 @@ from analysis.stats import (
     probability_of_improvement,
     stratified_bootstrap_ci,
 )
+from curiosity.schema import RETURN_METRIC
 
-RETURN = "ext/return_mean"
+RETURN = RETURN_METRIC
 RANDOM = "random"
 EQUAL_FRAMES = (
     "Compared at equal frames: where the methods' budgets differ on a game, each method's value there "

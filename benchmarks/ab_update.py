@@ -10,11 +10,11 @@ variants alternate (ABCABC...), and the table gives each variant's median second
 (reward pass and optimisation epochs, as the trainer runs them) and its speed-up over the first.
 The variants switch one step at a time:
   before        the default per-tensor Adam; observations normalised in float32 (autocast rounds them)
-  fused Adam    one fused Adam kernel over every parameter (curiosity.ppo.make_optimizer)
+  fused Adam    one fused Adam kernel over every parameter (curiosity.algo.ppo.make_optimizer)
   bf16 obs      also observations normalised straight into bf16 (Agent.normalise; bf16 only)
   compile       with --compile only: also the policy, features and dynamics torch.compile'd (inductor:
                 convolutions and matrix products stay oneDNN's; the elementwise work between them fused).
-                Measured on CPU and not kept (benchmarks/RESULTS.md, 2026-12-18): the trainer has no such option
+                Measured on CPU and not kept (docs/measurements.md): the trainer has no such option
 The last variant without --compile is the code as it runs. The warm-up column is each
 variant's first `learn` (oneDNN primitives, the allocator, and compiling where compiled): a run pays it
 once per process. Prints a table; appends nothing.
@@ -31,6 +31,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from curiosity import process  # noqa: E402
+from curiosity.schema import PERF_REWARD_S, PERF_UPDATE_S  # noqa: E402
 
 process.configure()  # before torch, as run.py does
 
@@ -60,9 +61,9 @@ def learners(feat: str, precision: str, compiled: bool, obs_shape, heads: tuple[
     import numpy as np
     import torch
 
-    from curiosity.agent import Agent
+    from curiosity.algo.agent import Agent
+    from curiosity.algo.reward import RewardNormalizer
     from curiosity.config import Feat, FeatConfig
-    from curiosity.reward import RewardNormalizer
 
     out = []
     for name, fused, bf16_obs, compile_ in variants(precision, compiled):
@@ -82,11 +83,11 @@ def main() -> None:
     args = parse_args()
     import torch
 
-    from curiosity.agent import Agent
+    from curiosity.algo.agent import Agent
+    from curiosity.algo.ppo import learn
+    from curiosity.algo.rollout import RolloutCollector
     from curiosity.config import AgentConfig, AtariConfig, FeatConfig
     from curiosity.envs import env_fn, make_vec_env, random_agent_obs_stats
-    from curiosity.ppo import learn
-    from curiosity.rollout import RolloutCollector
 
     torch.set_num_threads(args.threads)
     env_cfg, cfg = AtariConfig(game="Breakout"), AgentConfig()
@@ -116,9 +117,7 @@ def main() -> None:
                 for name, agent, optimizer, norm, rng in variants_:
                     start = time.perf_counter()
                     metrics = learn(agent, optimizer, norm, rollout, cfg, rng)
-                    times[name].append(
-                        (time.perf_counter() - start, metrics["perf/reward_s"], metrics["perf/update_s"])
-                    )
+                    times[name].append((time.perf_counter() - start, metrics[PERF_REWARD_S], metrics[PERF_UPDATE_S]))
             base = statistics.median(t[0] for t in times["before"])
             for name, measured in times.items():
                 total, reward, update = (statistics.median(t[i] for t in measured) for i in range(3))

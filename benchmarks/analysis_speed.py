@@ -30,13 +30,30 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 from curiosity import process  # noqa: E402
+from curiosity.schema import (  # noqa: E402
+    AGENT_TAG,
+    ENV_TAG,
+    EXT_LENGTH_MEAN,
+    EXT_RETURN_BEST,
+    EXT_RETURN_MEAN,
+    FEAT_TAG,
+    IS_SWEEP_TAG,
+    OVERRIDES_TAG,
+    PARENT_TAG,
+    PERF_SPS,
+    RUN_KEY_TAG,
+    SCALE_TAG,
+    SEED_TAG,
+    SWEEP_TAG,
+    SWEEPER_PARAMS_TAG,
+)
 
 process.configure()
 
 from mlflow import MlflowClient  # noqa: E402
 from mlflow.entities import Metric, Param  # noqa: E402
 
-METRICS = ("ext/return_mean", "ext/return_best", "ext/length_mean")
+METRICS = (EXT_RETURN_MEAN, EXT_RETURN_BEST, EXT_LENGTH_MEAN)
 
 
 def write_study(uri: str, envs: int, methods: list[str], seeds: int, points: int) -> None:
@@ -46,8 +63,8 @@ def write_study(uri: str, envs: int, methods: list[str], seeds: int, points: int
     games = [f"Game{i:02d}" for i in range(envs)]
     feats = ",".join(m for m in methods if m != "random")
     agents = "curiosity,random" if "random" in methods else "curiosity"
-    tags = {"is_sweep": "true", "sweep": "speed", "sweeper_params": json.dumps({"env.game": ",".join(games)}),
-            "overrides": f"feat={feats} agent={agents} seed={','.join(map(str, range(seeds)))}"}  # fmt: skip
+    tags = {IS_SWEEP_TAG: "true", SWEEP_TAG: "speed", SWEEPER_PARAMS_TAG: json.dumps({"env.game": ",".join(games)}),
+            OVERRIDES_TAG: f"feat={feats} agent={agents} seed={','.join(map(str, range(seeds)))}"}  # fmt: skip
     parent = client.create_run(exp, run_name="speed", tags=tags)
     rng = np.random.default_rng(0)
     steps = np.linspace(0, 1_000_000, points + 1)[1:].astype(int)
@@ -66,16 +83,16 @@ def write_study(uri: str, envs: int, methods: list[str], seeds: int, points: int
 def one_run(client, parent, game: str, method: str, seed: int, steps, values, tmp: Path) -> None:
     """One finished run as the trainer records it: identity tags, the config, the history and curve.csv."""
     agent, feat = ("random", "none") if method == "random" else ("curiosity", method)
-    tags = {"env": game, "feat": feat, "agent": agent, "seed": str(seed), "scale": "paper", "sweep": "speed",
-            "run_key": f"{game}-{method}-{seed}", "mlflow.parentRunId": parent.info.run_id}  # fmt: skip
+    tags = {ENV_TAG: game, FEAT_TAG: feat, AGENT_TAG: agent, SEED_TAG: str(seed), SCALE_TAG: "paper",
+            SWEEP_TAG: "speed", RUN_KEY_TAG: f"{game}-{method}-{seed}", PARENT_TAG: parent.info.run_id}  # fmt: skip
     run = client.create_run(parent.info.experiment_id, run_name=f"{game}-{method}-s{seed}", tags=tags)
     params = {"env.game": game, "feat.kind": feat, "agent.name": agent, "seed": seed, "scale.name": "paper",
               "scale.total_steps": int(steps[-1]), "scale.num_envs": 128, "scale.num_steps": 128,
               "env.frame_skip": 4, "agent.update_epochs": 3, "agent.num_minibatches": 8}  # fmt: skip
-    rows = [{"update": u + 1, "step": int(step), "frames": int(step) * 4, "time_s": float(u), "ext/return_mean": v,
-             "ext/return_best": 1.2 * v, "ext/length_mean": 500.0 + 10 * u, "perf/sps": 1000.0}
+    rows = [{"update": u + 1, "step": int(step), "frames": int(step) * 4, "time_s": float(u), EXT_RETURN_MEAN: v,
+             EXT_RETURN_BEST: 1.2 * v, EXT_LENGTH_MEAN: 500.0 + 10 * u, PERF_SPS: 1000.0}
             for u, (step, v) in enumerate(zip(steps, values, strict=True))]  # fmt: skip
-    metrics = [Metric(k, float(r[k]), 0, r["step"]) for r in rows for k in (*METRICS, "perf/sps")]
+    metrics = [Metric(k, float(r[k]), 0, r["step"]) for r in rows for k in (*METRICS, PERF_SPS)]
     for i in range(0, len(metrics), 1000):
         client.log_batch(run.info.run_id, metrics=metrics[i : i + 1000])
     client.log_batch(run.info.run_id, params=[Param(k, str(v)) for k, v in params.items()])

@@ -25,11 +25,23 @@ import sys
 from copy import deepcopy
 from pathlib import Path
 
-import throughput  # benchmarks/throughput.py: this script's directory is on sys.path
+import results  # benchmarks/results.py and throughput.py: this script's directory is on sys.path
+import throughput  # (importing it set the process up: curiosity.process.configure())
+
+from curiosity import process
+from curiosity.schema import (
+    INT_REWARD_MEAN,
+    INT_REWARD_STD,
+    LOSS_AUX,
+    LOSS_DYNAMICS,
+    LOSS_ENTROPY,
+    LOSS_VALUE,
+    PPO_RETURN_MEAN,
+)
 
 TOLERANCE = 0.02  # the bf16 check's: mean relative difference
-COMPARED = ("int/reward_mean", "int/reward_std", "loss/value", "loss/entropy", "loss/aux", "loss/dynamics",
-            "ppo/return_mean")  # fmt: skip
+COMPARED = (INT_REWARD_MEAN, INT_REWARD_STD, LOSS_VALUE, LOSS_ENTROPY, LOSS_AUX, LOSS_DYNAMICS,
+            PPO_RETURN_MEAN)  # fmt: skip
 TARGET_OF_ENV_ONLY = 0.70
 
 
@@ -50,12 +62,12 @@ def lockstep(args, feat: str, precision: str) -> dict:
     import numpy as np
     import torch
 
-    from curiosity.agent import Agent
+    from curiosity.algo.agent import Agent
+    from curiosity.algo.ppo import learn, make_optimizer
+    from curiosity.algo.reward import RewardNormalizer
+    from curiosity.algo.rollout import RolloutCollector
     from curiosity.config import AgentConfig, Feat, FeatConfig
     from curiosity.envs import env_fn, make_vec_env, random_agent_obs_stats
-    from curiosity.ppo import learn, make_optimizer
-    from curiosity.reward import RewardNormalizer
-    from curiosity.rollout import RolloutCollector
 
     device = throughput.torch_setup(args)
     cpu = torch.device("cpu")
@@ -87,10 +99,10 @@ def lockstep(args, feat: str, precision: str) -> dict:
     return {"feat": feat, "precision": precision, "updates": updates, "weights": weights, "worst": worst}
 
 
-def lockstep_table(results: list[dict], device: str) -> str:
+def lockstep_table(runs: list[dict], device: str) -> str:
     head = "| feat | precision on " + device + " | update | " + " | ".join(COMPARED) + " | weights after |"
     lines = [head, "|" + "---|" * (len(COMPARED) + 4)]
-    for r in results:
+    for r in runs:
         for i, update in enumerate(r["updates"], 1):
             cells = [f"{a:.4g} / {b:.4g} ({rel:.2%})" for a, b, rel in update.values()]
             last = f"{r['weights']:.3%}" if i == len(r["updates"]) else ""
@@ -98,15 +110,10 @@ def lockstep_table(results: list[dict], device: str) -> str:
     return "\n".join(lines)
 
 
-def report(cli, device: str, check, bench, results: list[dict], rows: list[dict], info: dict) -> tuple[str, str]:
-    """(the results file's text, the throughput section's settings line)."""
-    cores = bench.threads
-    passed = all(r["worst"] <= TOLERANCE for r in results)
+def report(cli, device: str, check, settings: dict, runs: list[dict], rows: list[dict], info: dict) -> str:
+    """The results file's text."""
+    passed = all(r["worst"] <= TOLERANCE for r in runs)
     below = [r for r in rows if r["e2e_sps"] / r["env_only_sps"] < TARGET_OF_ENV_ONLY]
-    settings = (
-        f"Breakout, {bench.num_envs} envs x {bench.num_steps} steps, {bench.epochs} epochs x {bench.minibatches} "
-        f"minibatches, {cores} torch threads, {cores} env workers, device {device}"
-    )
     lines = [
         f"# GPU check, {datetime.datetime.now():%Y-%m-%d %H:%M}{' (--quick: CPU, tiny settings)' if cli.quick else ''}",
         "",
@@ -120,20 +127,20 @@ def report(cli, device: str, check, bench, results: list[dict], rows: list[dict]
         f"{check.updates} updates. Each cell: CPU / {device} (relative difference); the last column: mean "
         "relative difference of all weights after the last update.",
         "",
-        lockstep_table(results, device),
+        lockstep_table(runs, device),
         "",
         f"**{'PASS' if passed else 'FAIL'}**: worst relative difference "
-        f"{max(r['worst'] for r in results):.3%} (tolerance {TOLERANCE:.0%}, the bf16 check's).",
+        f"{max(r['worst'] for r in runs):.3%} (tolerance {TOLERANCE:.0%}, the bf16 check's).",
         "",
-        f"## 2. Throughput: {settings}",
+        f"## 2. Throughput: {results.heading(settings)}",
         "",
-        throughput.table(rows, lumps=True),
+        results.table(rows, lumps=True),
         "",
         f"Target on a GPU: end to end >= {TARGET_OF_ENV_ONLY:.2f} of env-only stepping; "
         + (f"{len(below)} of {len(rows)} rows below it" if below else "every row meets it")
         + (" (not a target at --quick's tiny settings on a CPU)." if cli.quick else "."),
     ]
-    return "\n".join(lines) + "\n", settings
+    return "\n".join(lines) + "\n"
 
 
 def main() -> None:
@@ -155,8 +162,8 @@ def main() -> None:
     )  # fmt: skip
     sizes = {"num_envs": 32, "num_steps": 128, "updates": 3} if big else {"num_envs": 8, "num_steps": 16, "updates": 2}
     check = argparse.Namespace(**vars(args), **sizes)
-    results = [lockstep(check, feat, p) for feat in ("rf", "idf") for p in cli.precision.split(",")]
-    passed = all(r["worst"] <= TOLERANCE for r in results)
+    runs = [lockstep(check, feat, p) for feat in ("rf", "idf") for p in cli.precision.split(",")]
+    passed = all(r["worst"] <= TOLERANCE for r in runs)
 
     rows = []
     for lumps in (1, 2):
@@ -164,15 +171,18 @@ def main() -> None:
         tiny = {"num_envs": 8, "num_steps": 16, "updates": 1, "feats": "rf", "precision": "fp32"}
         bench = argparse.Namespace(**vars(args) | {"lumps": lumps} | (table if big else tiny))
         rows += throughput.measure_each(bench, lumps=True)
-    info = throughput.machine(device)
+    info = results.machine(device)
 
-    text, settings = report(cli, device, check, bench, results, rows, info)
+    settings = {"label": "Breakout", "num_envs": bench.num_envs, "num_steps": bench.num_steps, "epochs": bench.epochs,
+                "minibatches": bench.minibatches, "threads": cores, "workers": cores, "lumps": 1, "device": device,
+                "tf32": False, "malloc": process.MALLOC}  # fmt: skip
+    text = report(cli, device, check, settings, runs, rows, info)
     cli.out.parent.mkdir(parents=True, exist_ok=True)
     cli.out.write_text(text)
     print(text)
     if device == "cuda":
         command = "bash benchmarks/gpu_check.sh"
-        throughput.append_results(settings, info, throughput.table(rows, lumps=True), "", command)
+        results.record(settings, info, rows, [], "", command)
     print(f"results in {cli.out}")
     if not passed:
         sys.exit(1)

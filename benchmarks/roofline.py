@@ -54,12 +54,12 @@ def flops_per_step(feat: str, precision: str, num_steps: int, epochs: int) -> di
     import torch
     from torch.utils.flop_counter import FlopCounterMode
 
-    from curiosity.agent import Agent
+    from curiosity.algo.agent import Agent
+    from curiosity.algo.ppo import learn, make_optimizer
+    from curiosity.algo.reward import RewardNormalizer, intrinsic_reward
+    from curiosity.algo.rollout import RolloutCollector
     from curiosity.config import AgentConfig, AtariConfig, Feat, FeatConfig
     from curiosity.envs import make_vec_env
-    from curiosity.ppo import learn, make_optimizer
-    from curiosity.reward import RewardNormalizer, intrinsic_reward
-    from curiosity.rollout import RolloutCollector
 
     cfg = AgentConfig(update_epochs=epochs, num_minibatches=COUNT_ENVS)
     with make_vec_env(AtariConfig(game="Breakout"), list(range(COUNT_ENVS)), 0) as venv:

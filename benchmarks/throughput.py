@@ -16,17 +16,15 @@ For each feat (each in a fresh process, so peak memory is its own), after one wa
                by the sum of the parts' times;
   ratio        end-to-end / ceiling; and peak memory (resident set of the trainer and its env workers);
   of env-only  end-to-end / env-only stepping: the share of the emulator's own speed training keeps.
-The table is printed and appended to benchmarks/RESULTS.md with the machine it ran on.
+The table is printed and recorded, with the machine it ran on, in benchmarks/results.jsonl (and
+benchmarks/RESULTS.md, which benchmarks/results.py generates from it).
 """
 
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import os
-import platform
-import shlex
 import subprocess
 import sys
 import time
@@ -35,10 +33,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 from curiosity import process  # noqa: E402
+from curiosity.schema import PERF_REWARD_S, PERF_UPDATE_S  # noqa: E402
 
 process.configure()  # before torch: the allocator's huge pages and malloc mode, as run.py does
 
-RESULTS = Path(__file__).with_name("RESULTS.md")
+from numerics import numerics, storage  # noqa: E402 (benchmarks/: this script's directory is on sys.path)
+from results import DATA, RESULTS, heading, machine, record, table  # noqa: E402
 
 
 def peak_rss_mb(pids: list[int]) -> float:
@@ -73,7 +73,7 @@ def torch_setup(args):
     """Threads, seed and TF32 as the trainer sets them; returns the device."""
     import torch
 
-    from curiosity.trainer import resolve_device, set_tf32
+    from curiosity.run.trainer import resolve_device, set_tf32
 
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -86,12 +86,12 @@ def measure(args) -> dict:
     import numpy as np
     import torch
 
-    from curiosity.agent import Agent
+    from curiosity.algo.agent import Agent
+    from curiosity.algo.ppo import learn, make_optimizer
+    from curiosity.algo.reward import RewardNormalizer
+    from curiosity.algo.rollout import RolloutCollector
     from curiosity.config import AgentConfig, Feat, FeatConfig
     from curiosity.envs import env_fn, make_vec_env, random_agent_obs_stats
-    from curiosity.ppo import learn, make_optimizer
-    from curiosity.reward import RewardNormalizer
-    from curiosity.rollout import RolloutCollector
 
     device = torch_setup(args)
     env_cfg = env_config(args)
@@ -124,7 +124,7 @@ def measure(args) -> dict:
         parts = time_parts(args, lumps, agent, sync)
         # learn() times its own two phases (its .item() calls synchronise a GPU before each reading).
         metrics = learn(agent, optimizer, norm, rollout, cfg, rng)
-        parts["reward"], parts["optimisation"] = metrics["perf/reward_s"], metrics["perf/update_s"]
+        parts["reward"], parts["optimisation"] = metrics[PERF_REWARD_S], metrics[PERF_UPDATE_S]
 
         ceiling = batch / sum(parts.values())
         pids = [os.getpid(), *(p.pid for lump in lumps for p in lump._procs)]
@@ -169,102 +169,6 @@ def time_parts(args, lumps, agent, sync) -> dict[str, float]:
     return parts
 
 
-def storage(num_envs: int = 2048, num_steps: int = 128) -> dict:
-    """Allocate (and touch) one rollout's buffers at the Mario scaling experiment's 2048 envs."""
-    import torch
-
-    from curiosity.validation import rollout_bytes
-
-    k, h, w = 4, 84, 84
-    frames = torch.ones((num_envs, num_steps + k, h, w), dtype=torch.uint8)  # touched: the pages are real
-    stored = rollout_bytes(num_envs, num_steps, (k, h, w))
-    unique = num_envs * num_steps * h * w
-    del frames
-    return {"num_envs": num_envs, "num_steps": num_steps, "stored_gb": stored / 1e9, "unique_gb": unique / 1e9,
-            "ratio": stored / unique, "full_stacks_gb": num_envs * num_steps * k * h * w / 1e9}  # fmt: skip
-
-
-def numerics(args, num_envs: int = 16, num_steps: int = 64) -> dict:
-    """bf16 against fp32 on the same rollout and weights: intrinsic rewards and the first minibatch's losses."""
-    import numpy as np
-    import torch
-
-    from curiosity.agent import Agent, RandomAgent
-    from curiosity.config import AgentConfig, Feat, FeatConfig
-    from curiosity.envs import env_fn, make_vec_env, random_agent_obs_stats
-    from curiosity.ppo import ppo_losses
-    from curiosity.reward import intrinsic_reward
-    from curiosity.rollout import RolloutCollector
-
-    torch.set_num_threads(args.threads)
-    env_cfg = env_config(args)
-    out = {}
-    with make_vec_env(env_cfg, list(range(num_envs)), 0) as venv:
-        rollout = RolloutCollector(venv, num_steps, torch.device("cpu")).collect(RandomAgent(venv.action_heads))
-        mean, std = random_agent_obs_stats(env_fn(env_cfg), 500, 0)
-    for feat in args.feats:
-        torch.manual_seed(0)
-        agent = Agent(venv.observation_shape, venv.action_heads, FeatConfig(kind=Feat(feat)), mean, std)
-        results = {}
-        for bf16 in (False, True):
-            agent.bf16 = bf16
-            torch.manual_seed(1)
-            with torch.no_grad():
-                reward = intrinsic_reward(agent, rollout).rewards
-                batch = next(rollout.minibatches(2))
-                x = agent.normalise(batch.stacks)
-                n = 2 * rollout.num_steps
-                actions = batch.actions
-                with agent.autocast():
-                    logits, values = agent.policy(x[:n])
-                    enc, enc_next = agent.encode(x, 2, rollout.num_steps)
-                    torch.manual_seed(2)
-                    aux = agent.features.aux_loss(enc, enc_next, actions, x[:n]).mean().float()
-                    dyn = agent.dynamics_error(enc.features, enc_next.features, actions).mean()
-                adv = torch.linspace(-1, 1, n)
-                losses = ppo_losses(agent.heads, logits.float(), values.float(), actions, batch.logp * 0 - 1.0,
-                                    adv, torch.zeros(n), AgentConfig().clip_coef)  # fmt: skip
-            results[bf16] = {"reward": reward, "policy": losses["policy"], "value": losses["value"],
-                             "entropy": losses["entropy"], "aux": aux, "dynamics": dyn}  # fmt: skip
-        fp, bf = results[False], results[True]
-        rel = {k: (abs(bf[k] - fp[k]).mean() / fp[k].abs().mean().clamp_min(1e-12)).item() for k in fp}
-        corr = np.corrcoef(fp["reward"].flatten().numpy(), bf["reward"].flatten().numpy())[0, 1]
-        out[feat] = {"rel_diff": rel, "reward_corr": float(corr)}
-    return out
-
-
-def machine(device: str) -> dict:
-    import torch
-
-    cpu = "unknown"
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            cpu = line.split(":", 1)[1].strip()
-            break
-    flags = Path("/proc/cpuinfo").read_text()
-    gpu = torch.cuda.get_device_name(0) if device != "cpu" and torch.cuda.is_available() else "none"
-    return {"cpu": cpu, "cores": len(os.sched_getaffinity(0)), "amx": "amx_bf16" in flags, "gpu": gpu,
-            "torch": torch.__version__, "python": platform.python_version()}  # fmt: skip
-
-
-def table(rows: list[dict], lumps: bool = False) -> str:
-    """The benchmark's table; `lumps` adds a first column with each row's env_lumps."""
-    head = (
-        "| feat | precision | end-to-end SPS | ceiling SPS | ratio | env | policy | reward | optimisation "
-        "| env-only SPS | of env-only | peak RSS MB |"
-    )
-    lines = [("| lumps " if lumps else "") + head, "|" + "---|" * (12 + lumps)]
-    for r in rows:
-        p = r["parts_s"]
-        lines.append(
-            (f"| {r['lumps']} " if lumps else "")
-            + f"| {r['feat']} | {r['precision']} | {r['e2e_sps']:.0f} | {r['ceiling_sps']:.0f} | {r['ratio']:.2f} | "
-            f"{p['env']:.2f} s | {p['policy']:.2f} s | {p['reward']:.2f} s | {p['optimisation']:.2f} s | "
-            f"{r['env_only_sps']:.0f} | {r['e2e_sps'] / r['env_only_sps']:.2f} | {r['peak_rss_mb']:.0f} |"
-        )
-    return "\n".join(lines)
-
-
 def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--feats", default="rf,idf,vae,pixels")
@@ -285,7 +189,7 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--storage", action="store_true", help="also allocate one rollout at 2048 envs x 128 steps")
     parser.add_argument("--numerics", action="store_true", help="also compare bf16 with fp32 on one batch")
     parser.add_argument("--quick", action="store_true", help="tiny settings, seconds: checks the harness")
-    parser.add_argument("--no-append", action="store_true", help=f"do not append to {RESULTS.name}")
+    parser.add_argument("--no-append", action="store_true", help=f"do not record it in {DATA.name}")
     parser.add_argument("--note", default="", help="a line to record with the table (what changed)")
     parser.add_argument("--one", default=None, help=argparse.SUPPRESS)  # internal: feat,precision in this process
     return parser.parse_args()
@@ -304,30 +208,26 @@ def main() -> None:
 
     rows = measure_each(args)
     info = machine(args.device)
-    settings = (f"{env_label(args)}, {args.num_envs} envs x {args.num_steps} steps, {args.epochs} epochs x "
-                f"{args.minibatches} minibatches, {args.threads} torch threads, {args.workers} env workers"
-                f"{f' x {args.lumps} lumps' if args.lumps > 1 else ''}, device {args.device}"
-                f"{', TF32 allowed' if args.tf32 else ''}, malloc {process.MALLOC}")  # fmt: skip
-    text = [table(rows)]
+    settings = {"label": env_label(args), "num_envs": args.num_envs, "num_steps": args.num_steps, "epochs": args.epochs,
+                "minibatches": args.minibatches, "threads": args.threads, "workers": args.workers, "lumps": args.lumps,
+                "device": args.device, "tf32": args.tf32, "malloc": process.MALLOC}  # fmt: skip
+    extra = []
     if args.storage:
         s = storage()
-        text.append(
-            f"\nStorage at {s['num_envs']} envs x {s['num_steps']} steps: {s['stored_gb']:.2f} GB allocated for "
+        extra.append(
+            f"Storage at {s['num_envs']} envs x {s['num_steps']} steps: {s['stored_gb']:.2f} GB allocated for "
             f"{s['unique_gb']:.2f} GB of unique frames (ratio {s['ratio']:.3f}; full frame stacks would be "
             f"{s['full_stacks_gb']:.2f} GB)."
         )
     if args.numerics:
-        args.feats = args.feats.split(",")
-        for feat, r in numerics(args).items():
+        for feat, r in numerics(env_config(args), args.feats.split(","), args.threads).items():
             rel = ", ".join(f"{k} {v:.2%}" for k, v in r["rel_diff"].items())
-            text.append(
-                f"\nbf16 vs fp32, {feat}: mean relative difference {rel}; reward correlation {r['reward_corr']:.4f}"
-            )
-    report = "\n".join(text)
-    print(f"\n{settings}\n{info}\n\n{report}")
+            corr = r["reward_corr"]
+            extra.append(f"bf16 vs fp32, {feat}: mean relative difference {rel}; reward correlation {corr:.4f}")
+    print(f"\n{heading(settings)}\n{info}\n\n{table(rows)}" + "".join(f"\n\n{line}" for line in extra))
     if not args.no_append:
-        append_results(settings, info, report, args.note)
-        print(f"\nappended to {RESULTS}")
+        record(settings, info, rows, extra, args.note)
+        print(f"\nrecorded in {DATA} (and {RESULTS}, generated from it)")
 
 
 def measure_each(args, lumps: bool = False) -> list[dict]:
@@ -347,19 +247,6 @@ def measure_each(args, lumps: bool = False) -> list[dict]:
             rows.append(json.loads(line[len("RESULT ") :]))
             print(table(rows[-1:], lumps).splitlines()[-1], flush=True)  # each row as it comes: hours at paper settings
     return rows
-
-
-def append_results(settings: str, info: dict, report: str, note: str, command: str = "") -> None:
-    stamp = datetime.datetime.now().strftime("%Y-%m-%d %H:%M")
-    with open(RESULTS, "a") as handle:
-        handle.write(f"\n## {stamp}: {settings}\n\n")
-        handle.write(f"Machine: {info['cpu']}, {info['cores']} cores (AMX-BF16: {info['amx']}), "
-                     f"GPU: {info['gpu']}, torch {info['torch']}, Python {info['python']}.  \n")  # fmt: skip
-        command = command or f"python benchmarks/{Path(__file__).name} {shlex.join(sys.argv[1:])}"
-        handle.write(f"Command: `{command}`  \n")
-        if note:
-            handle.write(f"Note: {note}\n")
-        handle.write(f"\n{report}\n")
 
 
 if __name__ == "__main__":

@@ -2,7 +2,7 @@
 
 Hydra merges every YAML option in `conf/` into these dataclasses, so a wrong type or an unknown key
 in a file or on the command line fails while composing. The checks that need more than a type (and
-that know the environment families) are curiosity/validation.py's `validate`.
+that know the environment families) are curiosity/study/validation.py's `validate`.
 """
 
 from __future__ import annotations
@@ -140,23 +140,25 @@ class FeatConfig:
 
 @dataclass
 class AgentConfig:
-    """What PPO optimises. Defaults are the paper's (docs/authors-code.md §7)."""
+    """What PPO optimises: PPO as the authors' code runs it, run.py's argparse defaults and the clip
+    range cppo_agent.py hard-codes (docs/authors-code.md §7). The agent group (conf/agent/) sets only
+    the reward mix and whether dones cut the return; the defaults are agent=curiosity."""
 
     name: str = "curiosity"
     policy: PolicyKind = PolicyKind.ppo
-    ext_coeff: float = 0.0
+    ext_coeff: float = 0.0  # the game reward is never seen
     int_coeff: float = 1.0
     use_dones: bool = False  # False: 'death is not the end', GAE bootstraps through resets
-    norm_rew: bool = True
-    norm_adv: bool = True
+    norm_rew: bool = True  # rewards divided by the running std of their discounted sum (no mean, no clip)
+    norm_adv: bool = True  # advantages to mean 0, std 1, once per update over the whole batch
     gamma: float = 0.99
     gae_lambda: float = 0.95
-    lr: float = 1e-4
+    lr: float = 1e-4  # Adam, no gradient clipping
     clip_coef: float = 0.1
     ent_coef: float = 0.001
-    vf_coef: float = 1.0  # multiplies 0.5 * MSE, as the reference's total loss does
-    update_epochs: int = 3
-    num_minibatches: int = 8  # minibatches are whole env segments
+    vf_coef: float = 1.0  # multiplies 0.5 * MSE, as the reference's total loss does; no value clipping
+    update_epochs: int = 3  # the paper's Figure 2 setting (its appendix: 6 for Mario scaling, 8 for the maze)
+    num_minibatches: int = 8  # minibatches are whole env segments: 128 envs / 8 = 16 envs x 128 steps each
 
 
 @dataclass
@@ -173,12 +175,19 @@ class ScaleConfig:
 @dataclass
 class TrackingConfig:
     # None: $MLFLOW_TRACKING_URI if set, else sqlite:///<cwd>/mlflow.db with artifacts in <cwd>/mlruns.
-    # Never put a password here: see the README's "Secrets" (MLflow's environment variables).
+    # Never put a password here: see docs/operations.md, "Secrets" (MLflow's environment variables).
     uri: str | None = None
     experiment: str = "curiosity"
-    lease_seconds: float = 120.0  # a trainer that has not renewed its lease for this long counts as dead
-    outage_minutes: float = 30.0  # train on through a store outage this long, then stop with a local checkpoint
-    spool_dir: str = "~/.cache/curiosity/spool"  # where those local checkpoints go (shared disk on a cluster)
+    # A trainer renews its lease on the run every lease_seconds / 4; one silent for lease_seconds counts
+    # as dead, and a re-launched or requeued job takes the run over (docs/operations.md);
+    # so a trainer that could not renew for lease_seconds (a server down that long) stops, its state in spool_dir.
+    lease_seconds: float = 120.0
+    # Past MLflow's own retries, an unreachable store does not stop training: metrics are buffered and
+    # checkpoints go to spool_dir (a shared disk on a cluster) until it answers again, for at most
+    # outage_minutes (on a server, at most lease_seconds); then the run stops with its state there, and
+    # the same command resumes from it.
+    outage_minutes: float = 30.0
+    spool_dir: str = "~/.cache/curiosity/spool"
 
 
 @dataclass

@@ -11,11 +11,10 @@ THP_MEM_ALLOC_ENABLE=0 is left alone.
 Freed memory kept (glibc), with CURIOSITY_MALLOC=retain. glibc gives every allocation above 32 MB its
 own mmap and unmaps it on free. A minibatch at 128 envs allocates and frees about 1 GB of such blocks
 (the normalised batch, each convolution's output and gradient), so the kernel faults in and zeroes
-every one of them again (rf fp32: 37 s of kernel time over four `learn`s of 28-32 s). With `retain`,
-large blocks come from the heap instead, and the heap is never trimmed, so the next minibatch reuses
-the memory the last one freed: the optimisation epochs 1.14-1.40x faster on a Xeon with AMX, 1.09-1.10x
-on an AVX2-only EPYC (benchmarks/RESULTS.md). The price is the heap's high-water mark, fragmentation
-included: peak RSS 5-26 % higher, the trainer's own 200-500 MB at 128 envs. On a cluster a job
+every one of them again, in kernel time. With `retain`, large blocks come from the heap instead, and
+the heap is never trimmed, so the next minibatch reuses the memory the last one freed: the
+optimisation epochs run faster. The price is the heap's high-water mark, fragmentation included: a
+higher peak RSS (both measured on two CPUs: docs/measurements.md). On a cluster a job
 sized by what earlier runs used would be killed for that, so glibc's own behaviour is the default
 (`system`) and the speed is opt-in.
 

@@ -1,4 +1,5 @@
-"""What a process that trains, sweeps or analyses sets up once, first: one explicit call, `configure()`.
+"""What a process that trains, sweeps or analyses sets up once, first: one explicit call, `configure()`;
+and what it may know of itself: the cores it may use, the code it runs, whether another process is alive.
 
 Each entry point calls it before anything else: run.py (and so every sweep job and env worker, which
 import it), `python -m analysis`, the benchmarks and the tests. Nothing in the package changes the
@@ -8,7 +9,7 @@ what a module does never depends on which module happened to be imported first.
 - the allocator (curiosity/malloc.py), before torch's first allocation;
 - MLflow's environment: no telemetry, no download progress bars, and no "View run at <URI>" printed
   (credentials and all: the trainer logs the store and the run itself, masked);
-- every log record of the process, ours, Hydra's and MLflow's, with credentials masked;
+- every log record of the process, ours, Hydra's and MLflow's, with credentials masked (`redact`);
 - the `${pid:}` resolver of conf/config.yaml's output directories, and the config schema and the
   `paper_env` group in Hydra's ConfigStore (curiosity/config.py).
 """
@@ -17,6 +18,8 @@ from __future__ import annotations
 
 import logging
 import os
+import re
+import subprocess
 from pathlib import Path
 
 from curiosity.malloc import configure_allocator
@@ -24,7 +27,7 @@ from curiosity.malloc import configure_allocator
 MALLOC = "system"  # how this process allocates memory: "retain" once configure() kept freed memory for reuse
 
 MLFLOW_ENVIRONMENT = {
-    "MLFLOW_DISABLE_TELEMETRY": "true",  # no network here; it costs ~1 s per process
+    "MLFLOW_DISABLE_TELEMETRY": "true",  # no network here: each process would wait on it
     "MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR": "false",  # a bar for every checkpoint and curve download
     "MLFLOW_SUPPRESS_PRINTING_URL_TO_STDOUT": "true",  # "View run ... at: <tracking URI>", password included
 }
@@ -54,8 +57,6 @@ def configure() -> str:
 
 
 def _redacting(factory):
-    from curiosity.schema import redact
-
     def make_record(*args, **kwargs) -> logging.LogRecord:
         record = factory(*args, **kwargs)
         message = record.getMessage()
@@ -67,6 +68,19 @@ def _redacting(factory):
         return record
 
     return make_record
+
+
+# Also as Hydra writes overrides, with ':' escaped: http\://user\:password@host.
+_CREDENTIALS = re.compile(
+    r"(?P<scheme>[A-Za-z][A-Za-z0-9+.-]*\\?://)(?P<user>[^:/@\s\\]*)(?P<sep>\\?:)(?P<secret>[^@\s]+)@"
+)
+_SECRET_PARAMS = re.compile(r"(?i)\b(?P<key>password|passwd|pwd|token|secret|api_key)=(?P<secret>[^&\s'\"]+)")
+
+
+def redact(text: str) -> str:
+    """`text` with every URI password (scheme://user:***@host) and password/token query value masked."""
+    text = _CREDENTIALS.sub(r"\g<scheme>\g<user>\g<sep>***@", text)
+    return _SECRET_PARAMS.sub(r"\g<key>=***", text)
 
 
 def alive(pid: int) -> bool:
@@ -82,3 +96,27 @@ def alive(pid: int) -> bool:
         return Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[0] != "Z"
     except (OSError, IndexError):
         return True
+
+
+def available_cores() -> int:
+    """Cores this process may use: its affinity, or its SLURM allocation when SLURM does not pin CPUs."""
+    cores = len(os.sched_getaffinity(0))
+    slurm = os.environ.get("SLURM_CPUS_PER_TASK")
+    return min(cores, int(slurm)) if slurm and slurm.isdigit() else cores
+
+
+def git_sha() -> str:
+    """The commit of the code this process runs, `-dirty` when tracked files changed, or "unknown"."""
+    root = Path(__file__).resolve().parent.parent
+
+    def git(*args):
+        out = subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, timeout=10)
+        return out.stdout.strip() if out.returncode == 0 else ""
+
+    try:
+        sha = git("rev-parse", "--verify", "-q", "HEAD")
+        if sha and git("status", "--porcelain", "--untracked-files=no"):
+            sha += "-dirty"
+        return sha or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"

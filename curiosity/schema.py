@@ -1,8 +1,9 @@
 """The run schema: what a run is called in MLflow and what it records there.
 
-Trainer, tracking, sweep and analysis all name tags, metrics and artifacts through this module, so
-the README's schema table, the code that writes a run and the code that reads it cannot drift apart.
-It imports nothing heavier than the config.
+The trainer, the tracking code, the sweep, the env families, the analysis and the benchmarks all
+name tags, metrics and artifacts through this module (tests/test_names.py), so the code that writes
+a run, the code that reads it and docs/schema.md (its tables generated from this file, each name's
+comment its meaning) cannot drift apart. It imports nothing heavier than the config.
 """
 
 from __future__ import annotations
@@ -11,45 +12,111 @@ import dataclasses
 import hashlib
 import json
 import os
-import re
 from pathlib import Path
 
 from curiosity.config import Config, PolicyKind, TrackingConfig, to_plain
+from curiosity.process import redact
 
 # -- tags ------------------------------------------------------------------------------------------
-RUN_KEY_TAG = "run_key"  # the experiment identity (run_key below): one MLflow run per value
+# What a run is: the analysis groups runs by these (tables, figures, the grid's cells).
+ENV_TAG = "env"  # the env's label: the Atari game, Mario-<level>, Pong2P, Maze, ...
+ENV_FAMILY_TAG = "env_family"  # the env group: atari, mario, pong2p, maze, juggling, ant, gym
+FEAT_TAG = "feat"  # the feature space (rf, idf, vae, pixels), "none" for the random agent
+AGENT_TAG = "agent"  # the agent config's name: curiosity, extrinsic, ext_int, random
+SCALE_TAG = "scale"  # the scale config's name: smoke, laptop, paper, ...
+SEED_TAG = "seed"  # the run's seed
+GIT_SHA_TAG = "git_sha"  # the code that trained it (`-dirty` when tracked files had changed)
+RUN_KEY_TAG = "run_key"  # the experiment identity (`run_key()` below): one MLflow run per value
+# Where it trained: dry runs price grids by these.
+HARDWARE_TAG = "hardware"  # where it trained: "cpu", or the GPU's name
+CORES_TAG = "cores"  # the CPU cores it was given (its torch threads)
+MALLOC_TAG = "malloc"  # curiosity.process.MALLOC: "retain" when freed memory was kept (faster on CPU, more memory)
+# Its state: checkpoints, the lease, how it stopped.
 CHECKPOINT_TAG = "checkpoint"  # artifact path of the newest verified checkpoint
 CHECKPOINT_SHA_TAG = "checkpoint_sha256"  # its content hash, checked before it is loaded
 PREVIOUS_CHECKPOINT_TAG = "checkpoint_previous"  # the one before it, kept as the fallback
-PREVIOUS_SHA_TAG = "checkpoint_previous_sha256"
+PREVIOUS_SHA_TAG = "checkpoint_previous_sha256"  # and its hash
 LEASE_TAG = "lease"  # host:pid:token of the process training the run
 LEASE_EXPIRES_TAG = "lease_expires"  # unix time after which a silent holder counts as dead
 ERROR_TAG = "error"  # why a run FAILED; cleared when it later finishes
 STOP_REASON_TAG = "stop_reason"  # why a run stopped early and resumably (a signal, an outage)
+# Sweeps: the parent run and its children.
 SWEEP_TAG = "sweep"  # the sweep's name, on the parent and on every child
-SWEEP_KEY_TAG = "sweep_key"
-IS_SWEEP_TAG = "is_sweep"
-PARENT_TAG = "mlflow.parentRunId"
+SWEEP_KEY_TAG = "sweep_key"  # a hash of the sweep's config and overrides: how a re-launch finds its parent run
+IS_SWEEP_TAG = "is_sweep"  # "true" on a sweep's parent run
+OVERRIDES_TAG = "overrides"  # the parent's command-line overrides
+SWEEPER_PARAMS_TAG = "sweeper_params"  # the parent's sweeper params (env=atari48, a sweep file), as JSON
+PARENT_TAG = "mlflow.parentRunId"  # on each job's run: its sweep's parent run
+NOTE_TAG = "mlflow.note.content"  # the run's description on the dashboard
+PARENT_RUN_ENV = "CURIOSITY_PARENT_RUN_ID"  # the environment variable the sweep callback sets to its parent run
+EXPERIMENT_TAGS = {"mlflow.experimentKind": "custom_model_development"}  # MLflow 3: model training, not GenAI
 # On a finished run that a later sweep found already done (the maze sweep's cells that the noisy-TV
 # sweep shares): that sweep's parent run id, one tag per sweep; its analysis counts the run as its own.
 ALSO_IN_SWEEP_TAG = "also_in_sweep.{}"
-HARDWARE_TAG = "hardware"  # where a run trained: "cpu", or the GPU's name; dry runs price grids by it
-CORES_TAG = "cores"  # the CPU cores it was given (its torch threads)
-MALLOC_TAG = "malloc"  # curiosity.process.MALLOC: "retain" when freed memory was kept (faster on CPU, more memory)
 
-# -- metrics and artifacts -------------------------------------------------------------------------
-ALWAYS_LOGGED = "perf/sps"  # present at every step: the highest step logged is read from it
+# -- metrics: each update's row of the curve, logged at step = agent steps so far -----------------
+# What learn() returns (curiosity/algo/ppo.py; tests/test_names.py checks it returns exactly these).
+INT_REWARD_MEAN = "int/reward_mean"  # intrinsic reward (dynamics error) of this rollout, before normalisation
+INT_REWARD_STD = "int/reward_std"  # its standard deviation
+INT_NORM_STD = "int/norm_std"  # the running std the reward is divided by
+FEAT_VARIANCE = "feat/variance"  # variance of the features over this rollout, averaged over feature dims
+LOSS_POLICY = "loss/policy"  # each loss: its mean over all minibatches of the update
+LOSS_VALUE = "loss/value"
+LOSS_ENTROPY = "loss/entropy"
+LOSS_AUX = "loss/aux"  # the feature space's own loss: IDF's NLL, the VAE's negative ELBO, 0 for rf and pixels
+LOSS_DYNAMICS = "loss/dynamics"  # the forward model's loss
+LOSS_TOTAL = "loss/total"  # what is minimised: policy - ent_coef x entropy + vf_coef x value + aux + dynamics
+PPO_ADV_MEAN = "ppo/adv_mean"  # mean advantage, before normalisation
+PPO_RETURN_MEAN = "ppo/return_mean"  # mean return (advantage + value)
+PPO_APPROX_KL = "ppo/approx_kl"  # PPO diagnostics
+PPO_CLIPFRAC = "ppo/clipfrac"
+PPO_EXPLAINED_VARIANCE = "ppo/explained_variance"
+PERF_REWARD_S = "perf/reward_s"  # seconds of the reward pass (with normalisation and GAE)
+PERF_UPDATE_S = "perf/update_s"  # seconds of the PPO epochs
+# A quantity of these that is not finite means the run diverged (trainer.check_finite); the others
+# learn() returns may be undefined without anything being wrong (explained variance of constant
+# returns) or are timings.
+MUST_BE_FINITE = (INT_REWARD_MEAN, INT_REWARD_STD, INT_NORM_STD, FEAT_VARIANCE, LOSS_POLICY, LOSS_VALUE,
+                  LOSS_ENTROPY, LOSS_AUX, LOSS_DYNAMICS, LOSS_TOTAL, PPO_ADV_MEAN, PPO_RETURN_MEAN)  # fmt: skip
+LEARN_METRICS = (*MUST_BE_FINITE, PPO_APPROX_KL, PPO_CLIPFRAC, PPO_EXPLAINED_VARIANCE, PERF_REWARD_S, PERF_UPDATE_S)
+# The trainer's, around learn() (the random agent logs these, the episodes' and the extras).
+PERF_SPS = "perf/sps"  # agent steps per second of this update (rollout + reward + optimisation)
+PERF_ROLLOUT_S = "perf/rollout_s"  # seconds of the rollout
+PERF_ENV_S = "perf/env_s"  # of which the envs' stepping
+EXT_ROLLOUT_REWARD = "ext/rollout_reward"  # raw reward per env in this rollout (Juggling: bounces per env)
+ALWAYS_LOGGED = PERF_SPS  # present at every step: the highest step logged is read from it
+# Episodes (curiosity/run/episodes.py): the extrinsic return is measured, never trained on.
+EXT_RETURN_MEAN = "ext/return_mean"  # mean raw (unclipped) game score of the last 100 episodes: the tables' metric
+EXT_RETURN_RECENT = "ext/return_recent"  # mean raw score of the episodes that ended in this update (absent if none)
+EXT_RETURN_BEST = "ext/return_best"  # best raw episode score so far
+EXT_LENGTH_MEAN = "ext/length_mean"  # mean length, in agent steps, of the last 100 episodes
+EXT_EPISODES = "ext/episodes"  # episodes finished so far
+RETURN_METRIC = EXT_RETURN_MEAN
+# An env family's episode extras (info["episode_extra"] at an episode's end), logged as env/<extra>:
+# a list-valued one as the size of its union over the run, a number as its mean over the last 100 episodes.
+VISITED_ROOMS = "visited_rooms"  # Montezuma's Revenge and the 3-D maze: rooms visited so far, over all episodes
+LEVELS = "levels"  # Super Mario Bros: distinct levels reached so far, over all episodes
+SUCCESS = "success"  # the 3-D maze: share of episodes that reached the goal (= ext/return_mean there)
+ROOMS_PER_EPISODE = "rooms_per_episode"  # the 3-D maze: rooms (of 9) entered per episode
+TV_PRESSES = "tv_presses"  # the 3-D maze with the TV: channel changes per episode
+BOUNCES = "bounces"  # Juggling: bounces on the paddle per episode (= ext/return_mean there)
+BALLS_LOST = "balls_lost"  # Juggling: balls lost per episode
+DISTANCE = "distance"  # the Ant: progress along the track (+x, metres) per episode
+DISPLACEMENT = "displacement"  # the Ant: distance from the start in any direction per episode
+ENV_METRIC = "env/{}"
+
+
+def env_metric(extra: str) -> str:
+    return ENV_METRIC.format(extra)
+
+
+# -- artifacts -------------------------------------------------------------------------------------
 CURVE_INDEX = ("update", "step", "frames", "time_s")  # curve-row columns that index a row rather than measure
-CURVE_ARTIFACT = "curves/curve.csv"
-CONFIG_ARTIFACT = "config.yaml"
-CHECKPOINT_DIR = "checkpoints"
-CHECKPOINT_NAME = "checkpoint-{:07d}.pt"
-VIDEO_ARTIFACT = "video/agent.mp4"
-# Quantities that must stay finite: one that does not means the run diverged (trainer.check_finite).
-MUST_BE_FINITE = (
-    "int/reward_mean", "int/reward_std", "int/norm_std", "feat/variance", "loss/policy", "loss/value",
-    "loss/entropy", "loss/aux", "loss/dynamics", "loss/total", "ppo/adv_mean", "ppo/return_mean",
-)  # fmt: skip
+CURVE_ARTIFACT = "curves/curve.csv"  # the learning curve: one row per update, CURVE_INDEX and every metric
+CONFIG_ARTIFACT = "config.yaml"  # the resolved config
+CHECKPOINT_DIR = "checkpoints"  # the newest checkpoint and the previous one
+CHECKPOINT_NAME = "checkpoint-{:07d}.pt"  # of the update it was saved after
+VIDEO_ARTIFACT = "video/agent.mp4"  # gameplay of the trained agent at the end (video.max_steps agent steps)
 
 # -- run identity ----------------------------------------------------------------------------------
 # Keys that change how a run executes or where it is recorded, never what it learns: they stay out
@@ -124,16 +191,3 @@ def dashboard(uri: str, experiment_id: str) -> str:
     if uri.startswith(("http://", "https://")):
         return f"{redact(uri).rstrip('/')}/{page}"
     return f"mlflow ui --backend-store-uri {redact(uri)}, then open http://127.0.0.1:5000/{page}"
-
-
-# Also as Hydra writes overrides, with ':' escaped: http\://user\:password@host.
-_CREDENTIALS = re.compile(
-    r"(?P<scheme>[A-Za-z][A-Za-z0-9+.-]*\\?://)(?P<user>[^:/@\s\\]*)(?P<sep>\\?:)(?P<secret>[^@\s]+)@"
-)
-_SECRET_PARAMS = re.compile(r"(?i)\b(?P<key>password|passwd|pwd|token|secret|api_key)=(?P<secret>[^&\s'\"]+)")
-
-
-def redact(text: str) -> str:
-    """`text` with every URI password (scheme://user:***@host) and password/token query value masked."""
-    text = _CREDENTIALS.sub(r"\g<scheme>\g<user>\g<sep>***@", text)
-    return _SECRET_PARAMS.sub(r"\g<key>=***", text)

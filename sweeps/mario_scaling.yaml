@@ -1,6 +1,6 @@
 # Mario with large batch: RF curiosity with 128 vs 2048 parallel envs, against gradient updates.
 # Run:      python run.py -cd sweeps -cn mario_scaling               (2 env counts x 3 seeds = 6 jobs)
-#           2048 envs need a machine that holds 2048 emulators (~60 GB of RAM, many cores; README).
+#           2048 envs need a machine that holds 2048 emulators (~60 GB of RAM, many cores; docs/study-grids.md).
 # Laptop:   python run.py -cd sweeps -cn mario_scaling scale=laptop scale.num_envs=8,32   (the same
 #           comparison at counts that fit 2 cores)
 # Preview:  python run.py -cd sweeps -cn mario_scaling dry_run=true

@@ -9,7 +9,7 @@
 # The paper's settings for this family (its appendix): 32 envs, 512-step rollouts, 8 epochs, batch-norm features.
 # The paper states no budget: 20M agent steps (= frames; no frame skip) here. The grid crosses agent x feat,
 # so extrinsic-only runs twice per seed: its features train (and are logged) but never enter the reward;
-# the analysis labels the two extrinsic (feat.kind=rf|idf). The laptop line is a 3 m-room maze (README,
+# the analysis labels the two extrinsic (feat.kind=rf|idf). The laptop line is a 3 m-room maze (docs/environments.md,
 # "3-D maze": what it showed on 2 cores); its scale values override the sweep's, scale=laptop names it.
 defaults:
   - config

@@ -8,7 +8,7 @@
 #           feature space; tv_presses.png: channel changes per episode): python -m analysis <sweep>
 # Settings as sweeps/maze.yaml: 32 envs, 512-step rollouts, 8 epochs, batch-norm features, 20M agent steps.
 # Its TV-off cells are the maze sweep's ext_int cells: run after it, they are found finished, not trained
-# again, and counted in this sweep too (the README's "Sweeps share finished cells").
+# again, and counted in this sweep too (docs/study-grids.md, "Sweeps share finished cells").
 defaults:
   - config
   - override env: maze

@@ -23,7 +23,7 @@ from tests.zygote import Forked, Zygote, under_coverage
 ROOT = Path(__file__).resolve().parent.parent
 CONF = ROOT / "conf"
 
-# The whole suite's budget on 2 cores (README, "Tests"), and the inner loop's (`pytest -m "not slow"`).
+# The whole suite's budget on 2 cores (docs/tests.md), and the inner loop's (`pytest -m "not slow"`).
 SUITE_BUDGET_S = 12 * 60
 FAST_BUDGET_S = 2 * 60
 

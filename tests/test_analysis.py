@@ -15,10 +15,10 @@ from analysis.__main__ import main as analysis_main
 from analysis.load import load_study
 from analysis.report import build, log_to_parents
 from curiosity.config import TrackingConfig, flatten, to_plain
-from curiosity.schema import run_key
-from curiosity.sweep import SweepCallback
-from curiosity.tracking import PARENT_RUN_ENV, Tracker
-from curiosity.validation import validate
+from curiosity.run.tracker import Tracker
+from curiosity.schema import PARENT_RUN_ENV, run_key
+from curiosity.study.sweep import SweepCallback
+from curiosity.study.validation import validate
 from tests.conftest import PLUMBING, cli, compose_config
 
 pytestmark = pytest.mark.xdist_group("analysis")  # study_store is built once, on one worker

@@ -13,20 +13,21 @@ from tests.conftest import ROOT
 SCRIPT = ROOT / "benchmarks" / "throughput.py"
 
 
-def load_benchmark():
-    spec = importlib.util.spec_from_file_location("throughput", SCRIPT)
+def load_script(name: str, monkeypatch):
+    """A script of benchmarks/ as a module, with its folder on sys.path as when it runs (its siblings import)."""
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("env", ["atari", "mario", "maze"])
-def test_quick_benchmark_prints_a_table(env):
-    out = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--no-append", "--storage", "--env", env],
+def test_quick_benchmark_prints_a_table():
+    out = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--no-append", "--storage", "--env", "atari"],
                          capture_output=True, text=True, timeout=600)  # fmt: skip
     assert out.returncode == 0, out.stderr[-3000:]
-    assert {"atari": "Breakout", "mario": "Mario-1-1", "maze": "Maze"}[env] + ", 8 envs" in out.stdout
+    assert "Breakout, 8 envs" in out.stdout
     row = next(line for line in out.stdout.splitlines() if line.startswith("| rf | fp32 |"))
     cells = [c.strip() for c in row.strip("|").split("|")]
     e2e, ceiling, ratio = float(cells[2]), float(cells[3]), float(cells[4])
@@ -34,13 +35,26 @@ def test_quick_benchmark_prints_a_table(env):
     assert re.search(r"Storage at 2048 envs x 128 steps: .* \(ratio 1\.0\d\d;", out.stdout)
 
 
+@pytest.mark.parametrize("env", ["atari", "mario", "pong2p", "maze", "juggling", "ant"])
+def test_every_benchmark_env_has_its_config_and_a_label_the_estimate_prices_it_by(env, monkeypatch):
+    # Beyond --env atari (above), the harness differs per env only here: the env's config, and the label
+    # its rows are recorded under, which dry runs map back to the family (curiosity.study.estimate).
+    from curiosity.study.estimate import family_of
+
+    throughput = load_script("throughput", monkeypatch)
+    args = SimpleNamespace(env=env, game="Breakout", level="1-1")
+    assert throughput.env_config(args).kind == env
+    assert family_of(throughput.env_label(args)) == env
+
+
 @pytest.mark.parametrize("feat", ["rf", "idf", "vae", "pixels"])
-def test_bf16_intrinsic_rewards_and_losses_match_fp32(feat):
-    # The tolerance stated in the README: every quantity within 2% (mean relative difference) and
+def test_bf16_intrinsic_rewards_and_losses_match_fp32(feat, monkeypatch):
+    # The tolerance stated in docs/performance.md: every quantity within 2% (mean relative difference) and
     # intrinsic rewards correlated above 0.999 with their fp32 values. A quarter of `--numerics`'s
-    # batch (8 envs x 32 steps): on a CPU without bf16 kernels bf16 is 18x slower (README).
-    args = SimpleNamespace(threads=2, env="atari", game="Breakout", feats=[feat])
-    result = load_benchmark().numerics(args, num_envs=8, num_steps=32)[feat]
+    # batch (8 envs x 32 steps): on a CPU without bf16 kernels bf16 is 18x slower (docs/performance.md).
+    from curiosity.config import AtariConfig
+
+    result = load_script("numerics", monkeypatch).numerics(AtariConfig(game="Breakout"), [feat], 2, 8, 32)[feat]
     assert result["reward_corr"] > 0.999
     for key, rel in result["rel_diff"].items():
         assert rel < 0.02, (key, rel)
@@ -75,10 +89,7 @@ def test_gpu_check_quick_runs_on_cpu_and_writes_one_results_file(tmp_path):
 def test_gpu_check_lockstep_catches_a_learner_that_differs(monkeypatch):
     # The comparison can fail: the second learner's weights start 5 % off (as a broken device kernel
     # would leave them after an update), and the check must see it.
-    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))  # gpu_check imports throughput from there
-    spec = importlib.util.spec_from_file_location("gpu_check", ROOT / "benchmarks" / "gpu_check.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = load_script("gpu_check", monkeypatch)
     import copy
 
     import torch
@@ -134,9 +145,9 @@ def test_the_roofline_counts_each_parts_flops_as_the_layers_imply():
     # Were the random features recomputed in the epoch, optimisation would count their forward too.
     import torch
 
-    from curiosity.actions import ActionHeads
-    from curiosity.dynamics import MLPDynamics
-    from curiosity.networks import Policy, SmallConvNet
+    from curiosity.algo.actions import ActionHeads
+    from curiosity.algo.dynamics import MLPDynamics
+    from curiosity.algo.networks import Policy, SmallConvNet
 
     spec = importlib.util.spec_from_file_location("roofline", ROOT / "benchmarks" / "roofline.py")
     roofline = importlib.util.module_from_spec(spec)

@@ -3,15 +3,28 @@
 import dataclasses
 import itertools
 import re
+import sys
 
 import pytest
 from hydra.errors import ConfigCompositionException
+from omegaconf import OmegaConf
 from omegaconf.errors import ValidationError
 
 from curiosity import schema
-from curiosity.config import AgentConfig, Config, ConfigError, Feat
+from curiosity.config import (
+    AgentConfig,
+    AtariConfig,
+    Config,
+    ConfigError,
+    EnvConfig,
+    Feat,
+    FeatConfig,
+    TrackingConfig,
+    flatten,
+    to_plain,
+)
 from curiosity.schema import run_key
-from curiosity.validation import validate
+from curiosity.study.validation import validate
 from tests.conftest import CONF, cli
 
 ENVS = sorted(p.stem for p in (CONF / "env").glob("*.yaml"))
@@ -47,6 +60,51 @@ def test_defaults_are_the_papers(compose_cfg):
     assert (a.ext_coeff, a.int_coeff, a.use_dones, a.norm_rew, a.norm_adv) == (0.0, 1.0, False, True, True)
     assert (cfg.env.game, cfg.env.noop_max, cfg.env.frame_skip, cfg.env.max_episode_steps) == ("Breakout", 30, 4, 4500)
     assert cfg.env.sticky_actions == 0.0 and cfg.feat.kind == Feat.rf and s.obs_norm_steps == 10000
+
+
+def test_the_composed_defaults_are_the_schemas_which_the_run_key_rule_reads(compose_cfg):
+    # One source for every default: the dataclasses. A YAML default that differed from its dataclass
+    # default would re-key every run, since the run_key rule compares a key with the dataclass's.
+    composed = flatten(to_plain(validate(compose_cfg())))
+    defaults = flatten(to_plain(Config(env=AtariConfig(), feat=FeatConfig(kind=Feat.rf))))
+    assert composed.keys() == defaults.keys()
+    assert {k: v for k, v in composed.items() if defaults[k] != v} == {}
+
+
+GROUP_SECTIONS = {"feat": FeatConfig, "agent": AgentConfig, "tracking": TrackingConfig}
+IDENTITY_KEYS = ("kind", "name")  # what an option file names itself by
+
+
+def option_values(group: str, option: str) -> dict:
+    """The config values an option file (or config.yaml) sets, flattened under their section."""
+    path = CONF / "config.yaml" if group == "config" else CONF / group / f"{option}.yaml"
+    data = OmegaConf.to_container(OmegaConf.load(path))
+    data = {k: v for k, v in (data or {}).items() if k not in ("defaults", "hydra")}
+    return flatten(data) if group in ("scale", "config") else flatten({group: data})
+
+
+@pytest.mark.parametrize("group", ["config", "env", "feat", "agent", "scale", "tracking"])
+def test_no_option_file_repeats_a_schema_default(group):
+    families = {cls().kind: cls for cls in EnvConfig.__subclasses__()}
+    repeated = []
+    options = ["config"] if group == "config" else sorted(p.stem for p in (CONF / group).glob("*.yaml"))
+    for option in options:
+        values = option_values(group, option)
+        if group == "env" and option not in families:
+            continue  # an env set (atari48, ...): sweeper params, no config values
+        base = Config(env=families[option]() if group == "env" else AtariConfig(), feat=FeatConfig(kind=Feat.rf))
+        defaults = flatten(to_plain(base))
+        repeated += [f"{group}/{option}.yaml: {k}={v}" for k, v in values.items()
+                     if k.rsplit(".", 1)[-1] not in IDENTITY_KEYS and defaults.get(k, object()) == v]  # fmt: skip
+    assert not repeated, repeated
+
+
+def test_the_repeat_check_sees_a_repeated_default(tmp_path, monkeypatch):
+    (tmp_path / "feat").mkdir()
+    (tmp_path / "feat" / "rf.yaml").write_text("kind: rf\ndim: 512\n")  # 512 is FeatConfig's default dim
+    monkeypatch.setattr(sys.modules[__name__], "CONF", tmp_path)
+    with pytest.raises(AssertionError, match="feat/rf.yaml: feat.dim=512"):
+        test_no_option_file_repeats_a_schema_default("feat")
 
 
 def test_scale_presets_override_the_main_config(compose_cfg):
@@ -215,4 +273,4 @@ def test_every_number_of_the_schema_refuses_what_cannot_work(compose_cfg, family
                 continue
             if f"{key}={bad}" not in MEANINGFUL:
                 accepted.append(f"{key}={bad}")
-    assert not accepted, f"accepted without a word (refuse them in curiosity/validation.py): {accepted}"
+    assert not accepted, f"accepted without a word (refuse them in curiosity/study/validation.py): {accepted}"

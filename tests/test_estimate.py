@@ -1,69 +1,72 @@
-"""A dry run prices its grid: from finished runs of the same settings in the store, else the benchmark's table."""
+"""A dry run prices its grid: from finished runs of the same settings in the store, else the benchmark's
+recorded runs (benchmarks/results.jsonl)."""
 
 from __future__ import annotations
+
+import json
 
 import pytest
 from mlflow import MlflowClient
 
 from curiosity import process
-from curiosity.estimate import JobCost, Speed, benchmark_rows, grid_cost, job_cost, settings, table_speed
-from curiosity.validation import validate
-from tests.conftest import cli
+from curiosity.study.estimate import RESULTS as ESTIMATE_DATA
+from curiosity.study.estimate import JobCost, Speed, benchmark_rows, grid_cost, job_cost, settings, table_speed
+from curiosity.study.validation import validate
+from tests.conftest import ROOT, cli
 
-RESULTS = """# Benchmark results
 
-## The measured tables, oldest first
+def _benchmark_run(when, device, cores, gpu, malloc, rows):
+    """One line of benchmarks/results.jsonl as benchmarks/results.py records it."""
+    settings = {
+        "label": "Breakout",
+        "num_envs": 128,
+        "num_steps": 128,
+        "epochs": 3,
+        "minibatches": 8,
+        "threads": cores,
+        "workers": cores,
+        "lumps": 1,
+        "device": device,
+        "tf32": False,
+        "malloc": malloc,
+    }
+    machine = {"cpu": "Some CPU", "cores": cores, "amx": True, "gpu": gpu, "torch": "2.13.0", "python": "3.11.7"}
+    keys = ("feat", "precision", "e2e_sps", "env", "policy", "reward", "optimisation", "env_only_sps")
+    parsed = []
+    for values in rows:
+        row = dict(zip(keys, values, strict=True))
+        row["parts_s"] = {k: row.pop(k) for k in ("env", "policy", "reward", "optimisation")}
+        parsed.append(row | {"ceiling_sps": 0.0, "ratio": 0.0, "peak_rss_mb": 0.0})
+    command = "python benchmarks/throughput.py"
+    return json.dumps({"when": when, "settings": settings, "machine": machine, "command": command, "note": "",
+                       "rows": parsed, "extra": []})  # fmt: skip
 
-## 2026-01-01 10:00: Breakout, 128 envs x 128 steps, 3 epochs x 8 minibatches, 2 threads, device cpu
 
-Machine: Some CPU, 2 cores (AMX-BF16: True), GPU: none, torch 2.13.0+cpu, Python 3.11.7.
-Command: `python benchmarks/throughput.py`
-
-| feat | precision | end-to-end SPS | env | policy | reward | optimisation | env-only SPS |
-|---|---|---|---|---|---|---|---|
-| rf | fp32 | 400 | 10.00 s | 2.00 s | 4.00 s | 24.00 s | 1600 |
-| idf | fp32 | 200 | 10.00 s | 2.00 s | 4.00 s | 64.00 s | 2000 |
-
-## 2026-01-01 12:00: each step off and on (prose: its table is not the benchmark's)
-
-| feat | precision | variant | learn s |
-|---|---|---|---|
-| rf | fp32 | before | 25.55 |
-
-## 2026-01-02 10:00: Breakout, 128 envs x 128 steps, 3 epochs x 8 minibatches, 16 threads, device cuda
-
-Machine: Some CPU, 16 cores (AMX-BF16: False), GPU: NVIDIA H100 80GB HBM3, torch 2.13.0, Python 3.11.7.
-
-| feat | precision | end-to-end SPS | env | policy | reward | optimisation | env-only SPS |
-|---|---|---|---|---|---|---|---|
-| rf | fp32 | 5000 | 2.00 s | 0.50 s | 0.20 s | 0.50 s | 8000 |
-
-## 2026-01-03 10:00: Breakout, 128 envs x 128 steps, 3 epochs x 8 minibatches, 2 threads, device cpu, malloc retain
-
-Machine: Some CPU, 2 cores (AMX-BF16: True), GPU: none, torch 2.13.0+cpu, Python 3.11.7.
-
-| feat | precision | end-to-end SPS | env | policy | reward | optimisation | env-only SPS |
-|---|---|---|---|---|---|---|---|
-| rf | fp32 | 500 | 10.00 s | 2.00 s | 4.00 s | 16.00 s | 1500 |
-| rf | bf16 | 700 | 10.00 s | 2.00 s | 4.00 s | 8.00 s | 2100 |
-"""
+RUNS = [
+    _benchmark_run("2026-01-01 10:00", "cpu", 2, "none", None, [("rf", "fp32", 400, 10, 2, 4, 24, 1600),
+                                                                ("idf", "fp32", 200, 10, 2, 4, 64, 2000)]),
+    _benchmark_run("2026-01-02 10:00", "cuda", 16, "NVIDIA H100 80GB HBM3", None,
+                   [("rf", "fp32", 5000, 2, 0.5, 0.2, 0.5, 8000)]),
+    _benchmark_run("2026-01-03 10:00", "cpu", 2, "none", "retain", [("rf", "fp32", 500, 10, 2, 4, 16, 1500),
+                                                                    ("rf", "bf16", 700, 10, 2, 4, 8, 2100)]),
+]  # fmt: skip
 
 
 @pytest.fixture
 def results(tmp_path):
-    path = tmp_path / "RESULTS.md"
-    path.write_text(RESULTS)
+    path = tmp_path / "results.jsonl"
+    path.write_text("".join(line + "\n" for line in RUNS))
     return path
 
 
-def test_the_benchmark_tables_are_read_with_their_settings(results):
+def test_the_benchmark_runs_are_read_with_their_settings(results):
     rows = benchmark_rows(results)
-    assert [(r["feat"], r["device"], r["envs"], r["cores"], r["gpu"], r["malloc"]) for r in rows] == [
-        ("rf", "cpu", "128", "2", "none", "system"), ("idf", "cpu", "128", "2", "none", "system"),
-        ("rf", "cuda", "128", "16", "NVIDIA H100 80GB HBM3", "system"), ("rf", "cpu", "128", "2", "none", "retain"),
-        ("rf", "cpu", "128", "2", "none", "retain"),
+    assert [(r["feat"], r["device"], r["num_envs"], r["cores"], r["gpu"], r["malloc"]) for r in rows] == [
+        ("rf", "cpu", 128, 2, "none", "system"), ("idf", "cpu", 128, 2, "none", "system"),
+        ("rf", "cuda", 128, 16, "NVIDIA H100 80GB HBM3", "system"), ("rf", "cpu", 128, 2, "none", "retain"),
+        ("rf", "cpu", 128, 2, "none", "retain"),
     ]  # fmt: skip
-    assert rows[0]["env"] == "10.00 s" and rows[0]["label"] == "Breakout" and rows[0]["end-to-end SPS"] == "400"
+    assert rows[0]["parts_s"]["env"] == 10 and rows[0]["label"] == "Breakout" and rows[0]["e2e_sps"] == 400
 
 
 def test_a_table_row_is_scaled_to_the_jobs_epochs(results):
@@ -79,7 +82,7 @@ def test_a_table_row_is_scaled_to_the_jobs_epochs(results):
     assert table_speed(("atari", "idf", "curiosity", "fp32", "128", "128", "3", "8"), gpu=True, path=results) is None
     assert table_speed(("atari", "vae", "curiosity", "fp32", "128", "128", "3", "8"), gpu=False, path=results) is None
     random = table_speed(("atari", "none", "random", "fp32", "128", "128", "3", "8"), gpu=False, path=results)
-    # The median of the newest section's env-only speeds (1500, 2100): stepping envs needs no allocator's rows.
+    # The median of the newest run's env-only speeds (1500, 2100): stepping envs needs no allocator's rows.
     assert random.sps == pytest.approx(1800) and "2026-01-03" in random.source
     other = table_speed(("maze", "rf", "curiosity", "fp32", "128", "128", "3", "8"), gpu=False, path=results)
     assert "no maze row: a Breakout one" in other.source
@@ -92,6 +95,15 @@ def test_a_table_row_of_this_processs_allocator_is_preferred(results):
     assert table_speed(key, False, "system", path=results).sps == pytest.approx(400)
     idf = table_speed(("atari", "idf") + key[2:], False, "retain", path=results)  # no retain row: says so
     assert idf.sps == pytest.approx(200) and idf.source.endswith("measured with malloc system, not retain")
+
+
+def test_results_md_is_generated_from_the_data_the_estimate_reads(monkeypatch):
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    import results as recorded
+
+    assert recorded.DATA == ESTIMATE_DATA  # what the benchmarks record is what dry runs read
+    assert (ROOT / "benchmarks" / "RESULTS.md").read_text() == recorded.render(recorded.entries())  # not by hand
+    assert len(benchmark_rows()) == sum(len(run["rows"]) for run in recorded.entries()) > 0
 
 
 def test_grid_cost_counts_core_hours_and_gpu_hours():
@@ -149,7 +161,7 @@ def test_finished_runs_of_the_same_settings_price_a_job(store, compose_cfg, monk
     assert job_cost(cfg, uri, "abc", "new").cpu.sps == pytest.approx(9000)
     # Another feat has no finished runs here: the benchmark's table prices it.
     idf = validate(compose_cfg(["scale=laptop", "feat=idf", f"tracking.uri={uri}"]))
-    assert job_cost(idf, uri, "x", "new").cpu.source.startswith("benchmarks/RESULTS.md")
+    assert job_cost(idf, uri, "x", "new").cpu.source.startswith("benchmarks/results.jsonl")
 
 
 def test_a_single_dry_run_prints_its_cost_and_creates_nothing(tmp_path, empty_store):
@@ -157,5 +169,5 @@ def test_a_single_dry_run_prints_its_cost_and_creates_nothing(tmp_path, empty_st
     assert out.returncode == 0, out.stderr[-3000:]
     lines = out.stdout.splitlines()
     assert lines[1].startswith("estimate: 1 job, 0 finished, 1 to train: ")
-    assert lines[2].startswith("estimate: this machine: ") and "from benchmarks/RESULTS.md" in lines[3]
+    assert lines[2].startswith("estimate: this machine: ") and "from benchmarks/results.jsonl" in lines[3]
     assert not (tmp_path / "mlflow.db").exists()

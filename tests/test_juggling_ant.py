@@ -10,9 +10,9 @@ from curiosity.config import AntConfig, ConfigError, JugglingConfig, paper_envs
 from curiosity.envs import action_heads, ant, juggling
 from curiosity.envs.juggling_world import BALL_RADIUS, HALF_LENGTH, HALF_WIDTH, JugglingTable
 from curiosity.envs.wrappers import BinnedActions, BinnedHeads
+from curiosity.run.trainer import train
 from curiosity.schema import run_key
-from curiosity.trainer import train
-from curiosity.validation import validate
+from curiosity.study.validation import validate
 from tests.conftest import ROOT, cli, compose_config, run_sweep
 
 STILL = np.zeros(2)

@@ -12,8 +12,8 @@ from curiosity.envs import env_fn, validate_env
 from curiosity.envs.mario import ACTIONS, XProgressReward
 from curiosity.envs.pong2p import JointPong, joint_to_players
 from curiosity.envs.wrappers import FrameSkip
-from curiosity.trainer import train
-from curiosity.validation import validate
+from curiosity.run.trainer import train
+from curiosity.study.validation import validate
 from tests.conftest import run_sweep
 
 

@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 import torch
 
-from curiosity.actions import ActionHeads
+from curiosity.algo.actions import ActionHeads
+from curiosity.algo.networks import ObsNormalizer
+from curiosity.algo.ppo import explained_variance, gae, normalize_advantages, ppo_losses
+from curiosity.algo.reward import RewardForwardFilter, RewardNormalizer, RunningMeanStd, mix_rewards
 from curiosity.envs import random_agent_obs_stats
 from curiosity.envs.wrappers import FrameStack, ProcessFrame84
-from curiosity.networks import ObsNormalizer
-from curiosity.ppo import explained_variance, gae, normalize_advantages, ppo_losses
-from curiosity.reward import RewardForwardFilter, RewardNormalizer, RunningMeanStd, mix_rewards
 from tests.fake_env import CountingEnv
 
 

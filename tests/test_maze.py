@@ -16,9 +16,9 @@ from analysis.load import load_study
 from curiosity.config import ConfigError, GymConfig, MazeConfig
 from curiosity.envs import env_fn, validate_env
 from curiosity.envs.maze_world import CHANNELS, FORWARD, LEFT, NOOP, RIGHT, TV, NineRoomMaze
-from curiosity.episodes import EpisodeStats
-from curiosity.trainer import train
-from curiosity.validation import validate
+from curiosity.run.episodes import EpisodeStats
+from curiosity.run.trainer import train
+from curiosity.study.validation import validate
 from tests.conftest import ROOT, cli, run_sweep
 
 

@@ -7,13 +7,13 @@ import pytest
 import torch
 from torch import nn
 
-from curiosity.actions import ActionHeads
-from curiosity.agent import Agent, split_next
+from curiosity.algo.actions import ActionHeads
+from curiosity.algo.agent import Agent, split_next
+from curiosity.algo.dynamics import MLPDynamics, UNetDynamics
+from curiosity.algo.networks import LEAKY_SLOPE, Policy, SmallConvNet, fc, glorot_, layer_norm, leaky_relu
+from curiosity.algo.ppo import ppo_update
+from curiosity.algo.rollout import Rollout
 from curiosity.config import AgentConfig, Feat, FeatConfig
-from curiosity.dynamics import MLPDynamics, UNetDynamics
-from curiosity.networks import LEAKY_SLOPE, Policy, SmallConvNet, fc, glorot_, layer_norm, leaky_relu
-from curiosity.ppo import ppo_update
-from curiosity.rollout import Rollout
 
 OBS = (4, 84, 84)
 NA = 6
@@ -229,7 +229,7 @@ def test_full_update_changes_exactly_the_trainable_networks(kind):
     adv, ret = torch.randn(4, 5), torch.randn(4, 5)
     cached = None
     if kind == "rf":
-        from curiosity.reward import intrinsic_reward
+        from curiosity.algo.reward import intrinsic_reward
 
         cached = intrinsic_reward(agent, rollout).features
     losses = ppo_update(

@@ -5,13 +5,13 @@ import numpy as np
 import pytest
 import torch
 
-from curiosity import reward
-from curiosity.agent import Agent
+from curiosity.algo import reward
+from curiosity.algo.agent import Agent
+from curiosity.algo.ppo import learn, minibatch_losses
+from curiosity.algo.reward import RewardNormalizer, intrinsic_reward
+from curiosity.algo.rollout import RolloutCollector
 from curiosity.config import AgentConfig, Feat, FeatConfig
 from curiosity.envs.vector import VecEnv
-from curiosity.ppo import learn, minibatch_losses
-from curiosity.reward import RewardNormalizer, intrinsic_reward
-from curiosity.rollout import RolloutCollector
 from tests.test_rollout import stacked_counting_env
 
 E, T, NA = 8, 16, 3  # 8 envs: one per minibatch at the default num_minibatches

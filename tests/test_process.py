@@ -54,9 +54,12 @@ def probe() -> dict:
 
 def test_importing_every_module_changes_nothing_and_configure_sets_up_the_process_once():
     found = probe()
-    assert {"curiosity.trainer", "curiosity.tracking", "curiosity.sweep", "curiosity.envs.maze_world"} <= set(
-        found["modules"]
-    )
+    assert {
+        "curiosity.run.trainer",
+        "curiosity.run.tracker",
+        "curiosity.study.sweep",
+        "curiosity.envs.maze_world",
+    } <= set(found["modules"])
     assert {"analysis.report", "analysis.__main__"} <= set(found["modules"])
     nothing = {"env": [], "factory": False, "pid": False, "schema": []}
     assert found["import"] == nothing  # no variable, log-record factory, resolver or config registration

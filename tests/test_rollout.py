@@ -5,13 +5,13 @@ import functools
 import numpy as np
 import torch
 
-from curiosity.agent import RandomAgent
+from curiosity.algo.agent import RandomAgent
+from curiosity.algo.rollout import RolloutCollector
 from curiosity.config import AtariConfig
 from curiosity.envs import make_vec_env
 from curiosity.envs.vector import VecEnv
 from curiosity.envs.wrappers import FrameStack, ProcessFrame84
-from curiosity.rollout import RolloutCollector
-from curiosity.validation import rollout_bytes
+from curiosity.study.validation import rollout_bytes
 from tests.fake_env import CountingEnv
 
 

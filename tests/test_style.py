@@ -1,16 +1,20 @@
 """Habits the code keeps: formatted, linted, type-checked, short functions, no pointers outside the repo."""
 
 import ast
+import io
+import re
 import subprocess
 import sys
+import tokenize
 from pathlib import Path
 
 import pytest
 
 from tests.conftest import ROOT
 
-SOURCES = ["curiosity", "analysis", "benchmarks", "run.py", "tests"]
+SOURCES = ["curiosity", "analysis", "benchmarks", "docs", "run.py", "tests"]
 MAX_FUNCTION_LINES = 60
+MAX_MODULE_LINES = 300
 
 
 def run(*cmd):
@@ -38,7 +42,7 @@ def python_files(*sources: str) -> list[Path]:
 
 def test_no_function_outside_the_tests_is_longer_than_a_screen():
     files = python_files(*(src for src in SOURCES if src != "tests"))
-    assert ROOT / "run.py" in files and ROOT / "curiosity" / "trainer.py" in files
+    assert ROOT / "run.py" in files and ROOT / "curiosity" / "run" / "trainer.py" in files
     long = []
     for path in files:
         for node in ast.walk(ast.parse(path.read_text())):
@@ -47,6 +51,96 @@ def test_no_function_outside_the_tests_is_longer_than_a_screen():
                 if lines > MAX_FUNCTION_LINES:
                     long.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name} ({lines} lines)")
     assert not long, long
+
+
+def test_no_module_outside_the_tests_is_longer_than_a_few_screens():
+    files = python_files(*(src for src in SOURCES if src != "tests"))
+    long = {str(p.relative_to(ROOT)): n for p in files if (n := len(p.read_text().splitlines())) > MAX_MODULE_LINES}
+    assert not long, long
+
+
+# A measurement lives in the data (benchmarks/results.jsonl) or the docs, never in a code comment,
+# where it goes stale unseen: no date, no "1.4x faster".
+MEASURED = re.compile(r"\b20\d\d-\d\d-\d\d\b|\b\d+(\.\d+)?(-\d+(\.\d+)?)?x (faster|slower)\b")
+
+
+def comments_and_docstrings(source: str) -> list[tuple[int, str]]:
+    found = [(t.start[0], t.string) for t in tokenize.generate_tokens(io.StringIO(source).readline)
+             if t.type == tokenize.COMMENT]  # fmt: skip
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Module | ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+            doc = ast.get_docstring(node, clean=False)
+            if doc:
+                found.append((node.body[0].lineno, doc))
+    return found
+
+
+def test_no_measurement_in_a_code_comment():
+    dated = [f"{path.relative_to(ROOT)}:{line}: {MEASURED.search(text).group(0)}"
+             for path in python_files(*(src for src in SOURCES if src != "tests"))
+             for line, text in comments_and_docstrings(path.read_text()) if MEASURED.search(text)]  # fmt: skip
+    assert not dated, dated
+
+
+def test_the_measurement_check_sees_one():
+    source = '"""Fast."""\n\n\ndef f():\n    """1.10x faster on CPU."""\n    return 1  # measured 2026-12-15\n'
+    assert [line for line, text in comments_and_docstrings(source) if MEASURED.search(text)] == [6, 5]
+
+
+# Each layer of the package imports only the layers below it; the analysis reads runs through the schema alone.
+LAYERS = ("base", "envs", "algo", "run", "study")
+ANALYSIS_MAY_IMPORT = {"curiosity.schema", "curiosity.process"}
+
+
+def layer(module: str) -> str:
+    parts = module.split(".")
+    if parts[0] == "analysis":
+        return "analysis"
+    if len(parts) > 2 and parts[1] not in LAYERS:
+        raise AssertionError(f"{module}: a folder of the package that is not a layer; add it to LAYERS")
+    return parts[1] if len(parts) > 1 and parts[1] in LAYERS else "base"
+
+
+def allowed(module: str, imported: str) -> bool:
+    mine, theirs = layer(module), layer(imported)
+    if mine == "analysis":
+        return theirs == "analysis" or imported in ANALYSIS_MAY_IMPORT
+    return theirs != "analysis" and LAYERS.index(theirs) <= LAYERS.index(mine)
+
+
+def imports_of(path: Path) -> set[str]:
+    """The project modules a file imports, at any depth (function-level imports included)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        names = []
+        if isinstance(node, ast.Import):
+            names = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            # `from curiosity import process` imports the module curiosity.process
+            names = [f"{node.module}.{a.name}" if (ROOT / node.module.replace(".", "/") / f"{a.name}.py").exists()
+                     else node.module for a in node.names]  # fmt: skip
+        found |= {n for n in names if n.split(".")[0] in ("curiosity", "analysis")}
+    return found
+
+
+def module_name(path: Path) -> str:
+    return ".".join(path.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__")
+
+
+def test_each_layer_imports_only_the_layers_below_it():
+    upward = [f"{module_name(path)} imports {imported}" for path in python_files("curiosity", "analysis")
+              for imported in sorted(imports_of(path)) if not allowed(module_name(path), imported)]  # fmt: skip
+    assert not upward, upward
+
+
+def test_the_layer_check_refuses_an_upward_import():
+    assert imports_of(ROOT / "run.py") >= {"curiosity.process", "curiosity.study.validation", "curiosity.run.trainer"}
+    assert allowed("curiosity.run.trainer", "curiosity.algo.ppo") and allowed("curiosity.algo.ppo", "curiosity.envs")
+    assert not allowed("curiosity.algo.ppo", "curiosity.run.tracker")  # the algorithm knows nothing of tracking
+    assert not allowed("curiosity.run.trainer", "curiosity.study.cores")
+    assert not allowed("curiosity.schema", "curiosity.algo.ppo")  # the base imports nothing above it
+    assert not allowed("analysis.load", "curiosity.run.store") and allowed("analysis.load", "curiosity.schema")
+    assert not allowed("curiosity.schema", "analysis.load")
 
 
 def test_nothing_points_outside_the_repository():

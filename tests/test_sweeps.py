@@ -16,10 +16,10 @@ from omegaconf import OmegaConf
 
 from analysis.__main__ import main as analysis_main
 from curiosity.config import AtariConfig
-from curiosity.cores import cpu_share
 from curiosity.envs import env_fn
+from curiosity.run.store import prepare_experiment
 from curiosity.schema import LEASE_TAG, STOP_REASON_TAG
-from curiosity.tracking import prepare_experiment
+from curiosity.study.cores import cpu_share
 from tests.conftest import CONF, PLUMBING, ROOT, cli
 from tests.services import wait_for
 

@@ -6,16 +6,20 @@ and `cli_run` fixtures); the pinned curves are in the fast tier (`pytest -m "not
 
 import logging
 import os
+import pickletools
 import signal
 import time
+import zipfile
 
 import pytest
+import torch
 from mlflow import MlflowClient
 
 from curiosity.malloc import CHOICES
-from curiosity.tracking import PARENT_RUN_ENV, prepare_experiment
-from curiosity.trainer import train
-from curiosity.validation import validate
+from curiosity.run.store import prepare_experiment
+from curiosity.run.trainer import train
+from curiosity.schema import PARENT_RUN_ENV
+from curiosity.study.validation import validate
 from tests.conftest import PLUMBING, cli, compose_config, copy_of_new_store
 
 pytestmark = pytest.mark.xdist_group("train")  # the module's fixtures train once, on one worker
@@ -85,13 +89,13 @@ def train_in_store(uri, feats, seen, *extra):
         patch.setenv("MLFLOW_TRACKING_URI", uri)
         for feat in feats:
             warnings = Warnings()
-            logging.getLogger("curiosity.trainer").addHandler(warnings)
+            logging.getLogger("curiosity.run.trainer").addHandler(warnings)
             torch.backends.cudnn.conv.fp32_precision = "tf32"
             try:
                 assert train(smoke_cfg(compose_config, f"feat={feat}", "video.enabled=false", *extra)) == "finished"
                 seen[feat] = {"modes": precision_modes(), "warnings": warnings.lines}
             finally:
-                logging.getLogger("curiosity.trainer").removeHandler(warnings)
+                logging.getLogger("curiosity.run.trainer").removeHandler(warnings)
                 torch.backends.cudnn.conv.fp32_precision = torch.backends.cuda.matmul.fp32_precision = "ieee"
     _, found = runs(uri)
     return uri, {r.data.tags["feat"]: r for r in found}, seen
@@ -139,6 +143,31 @@ def test_each_feat_trains_into_mlflow(trained, feat, tmp_path):
     client, found = runs(uri)
     assert len(found) == len(FEATS)  # one run each
     assert_a_finished_smoke_run(client, by_feat[feat], "Breakout", feat, 0, tmp_path)
+
+
+@slow
+def test_a_checkpoint_names_no_module_of_the_package_so_moving_one_never_breaks_loading(trained, tmp_path):
+    # torch.load(weights_only=True) refuses classes outside torch's allow-list; and a pickle that named
+    # curiosity.<module>.<class> would stop loading when that module moved (as the layout of curiosity/
+    # did). A checkpoint holds tensors, numbers, strings and containers only.
+    uri, by_feat, _ = trained
+    client = MlflowClient(uri)
+    run = by_feat["idf"]
+    path = client.download_artifacts(run.info.run_id, run.data.tags["checkpoint"], str(tmp_path))
+    with zipfile.ZipFile(path) as archive:
+        data = archive.read(next(n for n in archive.namelist() if n.endswith("data.pkl")))
+    modules, strings = set(), []
+    for op, arg, _ in pickletools.genops(data):
+        if op.name == "GLOBAL":  # "module name"
+            modules.add(arg.split(" ")[0])
+        elif op.name == "STACK_GLOBAL":  # the module and the name were the last two strings pushed
+            modules.add(strings[-2])
+        elif isinstance(arg, str):
+            strings.append(arg)
+    assert "torch._utils" in modules  # the check sees the classes a checkpoint does name (tensors)
+    assert not {m for m in modules if m.split(".")[0] == "curiosity"}, modules
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    assert state["run_id"] == run.info.run_id and {"agent", "optimizer", "reward_norm", "curve"} <= set(state)
 
 
 @slow
@@ -270,7 +299,7 @@ def test_bf16_on_a_cpu_without_bf16_kernels_warns(trained, compose_cfg, store, c
 
     # Where oneDNN has no bf16 kernels (AVX2 CPUs), bf16 convolutions take a slow path: say so, then train as asked.
     without = not torch.ops.mkldnn._is_mkldnn_bf16_supported()
-    with caplog.at_level("WARNING", logger="curiosity.trainer"):
+    with caplog.at_level("WARNING", logger="curiosity.run.trainer"):
         assert train(smoke_cfg(compose_cfg, "video.enabled=false", "precision=bf16")) == "finished"
     assert ("precision=bf16 on a CPU without bf16 kernels" in caplog.text) == without
     _, _, seen = trained

@@ -41,7 +41,7 @@ RUN_PY = str(ROOT / "run.py")
 # run.py's imports and what its first minutes load: torch and torch._dynamo, MLflow with its SQLite and
 # HTTP stores, Hydra's joblib launcher, the env families. Not the maze's renderer: importing it starts
 # OpenGL threads, which a fork does not carry.
-PRELOAD = ("hydra", "torch._dynamo", "curiosity.sweep", "curiosity.trainer", "curiosity.validation",
+PRELOAD = ("hydra", "torch._dynamo", "curiosity.study.sweep", "curiosity.run.trainer", "curiosity.study.validation",
            "mlflow.store.tracking.sqlalchemy_store", "mlflow.store.tracking.rest_store",
            "hydra_plugins.hydra_joblib_launcher.joblib_launcher", "curiosity.envs.atari", "curiosity.envs.mario",
            "curiosity.envs.pong2p", "curiosity.envs.gym_env", "curiosity.envs.vector")  # fmt: skip

@@ -1,13 +1,7 @@
 # env=ant: the paper's Roboschool Ant on PyBullet (AntBulletEnv-v0), from pixels: a follow camera at
 # 84x84 gray, stack of 4; 8 joints, each a categorical head over 5 torque values. Distance along the
 # track, displacement and episode length are for evaluation only. The paper's settings for this family
-# (32 envs, 128-step rollouts, 6 epochs) are in sweeps/ant.yaml; the README's "Juggling and Ant" lists every choice.
+# (32 envs, 128-step rollouts, 6 epochs) are in sweeps/ant.yaml; docs/environments.md lists every choice.
 defaults:
   - /schema/env/ant@_here_
   - _self_
-
-action_bins: 5
-camera_distance: 3.0
-camera_yaw: 0.0
-camera_pitch: -30.0
-max_episode_steps: 1000

@@ -5,9 +5,3 @@
 defaults:
   - /schema/env/atari@_here_
   - _self_
-
-game: Breakout
-noop_max: 30
-frame_skip: 4
-max_episode_steps: 4500
-sticky_actions: 0.0

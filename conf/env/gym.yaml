@@ -5,8 +5,3 @@
 defaults:
   - /schema/env/gym@_here_
   - _self_
-
-frame_skip: 1
-max_episode_steps: 0
-action_bins: 0
-kwargs: {}

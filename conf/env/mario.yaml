@@ -5,7 +5,3 @@
 defaults:
   - /schema/env/mario@_here_
   - _self_
-
-level: "1-1"
-frame_skip: 4
-max_episode_steps: 0   # 0: no cap (the reference has none)

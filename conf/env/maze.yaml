@@ -2,13 +2,7 @@
 # room 9 (the furthest room) gives +1 and ends the episode; first-person 84x84 gray, stack of 4.
 # env.tv=true adds the noisy TV (a fifth action shows a random picture on a wall of room 1).
 # The paper's settings for this family (32 envs, 512-step rollouts, 8 epochs, batch-norm features)
-# are in sweeps/maze.yaml and sweeps/noisy_tv.yaml; the README's fidelity section lists every choice.
+# are in sweeps/maze.yaml and sweeps/noisy_tv.yaml; docs/environments.md lists every choice.
 defaults:
   - /schema/env/maze@_here_
   - _self_
-
-tv: false
-room_size: 6.0
-doorway: 1.5
-max_episode_steps: 3000
-frame_skip: 1

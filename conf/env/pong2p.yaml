@@ -3,6 +3,3 @@
 defaults:
   - /schema/env/pong2p@_here_
   - _self_
-
-frame_skip: 4
-max_episode_steps: 0   # 0: no cap (the reference has none)

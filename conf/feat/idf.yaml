@@ -1,5 +1,2 @@
 # feat=idf: inverse-dynamics features. The CNN is trained only to predict a_t from (phi(x_t), phi(x_t+1)).
 kind: idf
-dim: 512
-layernorm: false
-batchnorm: false

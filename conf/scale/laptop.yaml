@@ -5,7 +5,5 @@
 scale:
   name: laptop
   num_envs: 32
-  num_steps: 128
   total_steps: 122880
-  obs_norm_steps: 10000
 checkpoint_minutes: 1.0

@@ -3,7 +3,7 @@
 A family is a module with
   make_env(cfg, render_mode=None) -> gymnasium.Env  whose observations are uint8 (4, 84, 84) frame
       stacks and whose actions are Discrete (several heads: a wrapper's `action_heads` and the joint
-      action in mixed radix, curiosity/actions.py); on an episode's last step its info may carry
+      action in mixed radix, curiosity/algo/actions.py); on an episode's last step its info may carry
       `episode_extra`, which the trainer logs as env/<key>: lists pooled over the whole run
       (Montezuma's visited rooms), numbers averaged over recent episodes (the maze's success);
   validate(cfg)  raising ConfigError with the valid choices;

@@ -9,7 +9,7 @@ torso falls or after 1000 steps. Wrappers, innermost first:
   frame) rendered at 84x84 by the CPU TinyRenderer, instead of the 28 joint and contact readings;
 - actions: each joint's torque command in `action_bins` evenly spaced values of [-1, 1], one
   categorical head per joint (8 heads of 5: 40 logits where one categorical would need 390 625),
-  the joint action in mixed radix (curiosity/actions.py); the paper says only that it discretised;
+  the joint action in mixed radix (curiosity/algo/actions.py); the paper says only that it discretised;
 - grayscale (no resize needed) -> stack of 4. No action repeat: the env's own step is 4 physics
   steps (1/60 s), so frames = agent steps.
 
@@ -28,6 +28,7 @@ import numpy as np
 from curiosity.config import AntConfig, ConfigError
 from curiosity.envs.juggling import check_renderer
 from curiosity.envs.wrappers import BinnedHeads, FrameStack, ProcessFrame84
+from curiosity.schema import DISPLACEMENT, DISTANCE
 
 GYM_ID = "AntBulletEnv-v0"
 
@@ -77,7 +78,7 @@ class AntStats(gym.Wrapper):
         obs, reward, terminated, truncated, info = self.env.step(action)
         if terminated or truncated:
             moved = self.torso() - self._start
-            info["episode_extra"] = {"distance": float(moved[0]), "displacement": float(math.hypot(*moved))}
+            info["episode_extra"] = {DISTANCE: float(moved[0]), DISPLACEMENT: float(math.hypot(*moved))}
         return obs, reward, terminated, truncated, info
 
 

@@ -17,6 +17,7 @@ import gymnasium as gym
 
 from curiosity.config import AtariConfig, ConfigError
 from curiosity.envs.wrappers import ExtraTimeLimit, FrameStack, MaxAndSkip, ProcessFrame84
+from curiosity.schema import VISITED_ROOMS
 
 gym.register_envs(ale_py)
 
@@ -81,7 +82,7 @@ class MontezumaRooms(gym.Wrapper):
         obs, reward, terminated, truncated, info = self.env.step(action)
         self._rooms.add(int(self.unwrapped.ale.getRAM()[self.ROOM_ADDRESS]))
         if terminated or truncated:
-            info["episode_extra"] = {"visited_rooms": sorted(self._rooms)}
+            info["episode_extra"] = {VISITED_ROOMS: sorted(self._rooms)}
         return obs, reward, terminated, truncated, info
 
 

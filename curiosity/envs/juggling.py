@@ -12,6 +12,7 @@ import gymnasium as gym
 
 from curiosity.config import ConfigError, JugglingConfig
 from curiosity.envs.wrappers import BinnedActions, FrameStack, ProcessFrame84
+from curiosity.schema import BALLS_LOST, BOUNCES
 
 GYM_ID = "curiosity/Juggling-v0"
 if GYM_ID not in gym.registry:
@@ -53,7 +54,7 @@ class JugglingStats(gym.Wrapper):
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
         if terminated or truncated:
-            info["episode_extra"] = {"bounces": info["bounces"], "balls_lost": info["lost"]}
+            info["episode_extra"] = {BOUNCES: info["bounces"], BALLS_LOST: info["lost"]}
         return obs, reward, terminated, truncated, info
 
 

@@ -16,6 +16,7 @@ import numpy as np
 
 from curiosity.config import ConfigError, MarioConfig
 from curiosity.envs.wrappers import ExtraTimeLimit, FrameSkip, FrameStack, ProcessFrame84
+from curiosity.schema import LEVELS
 
 # reference LimitedDiscreteActions over the NES buttons: none, UP, DOWN, LEFT, RIGHT, B, A, B+A,
 # LEFT+B, LEFT+A, LEFT+B+A, RIGHT+B, RIGHT+A, RIGHT+B+A
@@ -121,7 +122,7 @@ class XProgressReward(gym.Wrapper):
             reward = float(max(0, info["x_pos"] - self._max_x))
             self._max_x = max(self._max_x, info["x_pos"])
         # On every step, so that an outer time limit's last step carries it too.
-        info["episode_extra"] = {"levels": sorted(self._levels)}
+        info["episode_extra"] = {LEVELS: sorted(self._levels)}
         return obs, reward, terminated, truncated, info
 
 

@@ -18,6 +18,7 @@ import gymnasium as gym
 
 from curiosity.config import ConfigError, MazeConfig
 from curiosity.envs.wrappers import FrameSkip, FrameStack, ProcessFrame84
+from curiosity.schema import ROOMS_PER_EPISODE, SUCCESS, TV_PRESSES, VISITED_ROOMS
 
 WORLD = "curiosity.envs.maze_world:NineRoomMaze"
 GYM_IDS = {"curiosity/Maze-v0": {}, "curiosity/MazeTV-v0": {"tv": True}}
@@ -81,12 +82,12 @@ class MazeStats(gym.Wrapper):
         obs, reward, terminated, truncated, info = self.env.step(action)
         self._rooms.add(info["room"])
         extra = {
-            "success": float(terminated),
-            "rooms_per_episode": len(self._rooms),
-            "visited_rooms": sorted(self._rooms),
+            SUCCESS: float(terminated),
+            ROOMS_PER_EPISODE: len(self._rooms),
+            VISITED_ROOMS: sorted(self._rooms),
         }
         if self.env.unwrapped.tv:
-            extra["tv_presses"] = info["tv_presses"]
+            extra[TV_PRESSES] = info["tv_presses"]  # the world's own count (maze_world.py)
         info["episode_extra"] = extra
         return obs, reward, terminated, truncated, info
 

@@ -22,7 +22,7 @@ import numpy as np
 
 
 def action_heads(env) -> tuple[int, ...]:
-    """The sizes of an env's action heads (curiosity/actions.py): a family with several declares
+    """The sizes of an env's action heads (curiosity/algo/actions.py): a family with several declares
     `action_heads` on a wrapper and encodes the joint action in its Discrete space; else one head."""
     try:
         return tuple(env.get_wrapper_attr("action_heads"))

@@ -149,7 +149,7 @@ class BinnedActions(gym.ActionWrapper):
 
 
 class BinnedHeads(gym.ActionWrapper):
-    """Box actions as one head per dimension, each `bins` evenly spaced values (curiosity/actions.py).
+    """Box actions as one head per dimension, each `bins` evenly spaced values (curiosity/algo/actions.py).
 
     The joint action is one integer in mixed radix (first dimension most significant); its digits
     are the heads' choices. Where BinnedActions' one categorical over bins**dims outcomes grows

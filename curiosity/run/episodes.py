@@ -6,6 +6,15 @@ from collections import deque
 
 import numpy as np
 
+from curiosity.schema import (
+    EXT_EPISODES,
+    EXT_LENGTH_MEAN,
+    EXT_RETURN_BEST,
+    EXT_RETURN_MEAN,
+    EXT_RETURN_RECENT,
+    env_metric,
+)
+
 RECENT = 100  # episodes averaged for return_mean / length_mean, as the reference's statlists
 
 
@@ -19,7 +28,7 @@ class EpisodeStats:
         self.recent: dict[str, deque[float]] = {}  # numeric episode extras (e.g. the maze's success), recent episodes
 
     def add(self, episodes: list[dict]) -> dict[str, float]:
-        """Record this update's finished episodes; returns this update's metrics (see README's schema)."""
+        """Record this update's finished episodes; returns this update's metrics (curiosity/schema.py)."""
         for ep in episodes:
             self.returns.append(float(ep["return"]))
             self.lengths.append(int(ep["length"]))
@@ -30,17 +39,17 @@ class EpisodeStats:
                 elif key not in ("return", "length") and isinstance(value, (int, float, np.number)):
                     self.recent.setdefault(key, deque(maxlen=RECENT)).append(float(value))
         self.count += len(episodes)
-        metrics = {"ext/episodes": float(self.count)}
+        metrics = {EXT_EPISODES: float(self.count)}
         if self.returns:
-            metrics["ext/return_mean"] = float(np.mean(self.returns))
-            metrics["ext/length_mean"] = float(np.mean(self.lengths))
-            metrics["ext/return_best"] = self.best_return
+            metrics[EXT_RETURN_MEAN] = float(np.mean(self.returns))
+            metrics[EXT_LENGTH_MEAN] = float(np.mean(self.lengths))
+            metrics[EXT_RETURN_BEST] = self.best_return
         if episodes:
-            metrics["ext/return_recent"] = float(np.mean([ep["return"] for ep in episodes]))
+            metrics[EXT_RETURN_RECENT] = float(np.mean([ep["return"] for ep in episodes]))
         for key, values in self.visited.items():
-            metrics[f"env/{key}"] = float(len(values))
+            metrics[env_metric(key)] = float(len(values))
         for key, recent in self.recent.items():
-            metrics[f"env/{key}"] = float(np.mean(recent))
+            metrics[env_metric(key)] = float(np.mean(recent))
         return metrics
 
     def state_dict(self) -> dict:

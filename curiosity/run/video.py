@@ -8,7 +8,7 @@ import imageio.v2 as imageio
 import numpy as np
 import torch
 
-from curiosity.agent import Agent
+from curiosity.algo.agent import Agent
 from curiosity.config import EnvConfig
 from curiosity.envs import env_fn
 

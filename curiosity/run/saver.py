@@ -18,8 +18,10 @@ from pathlib import Path
 import torch
 
 from curiosity.config import Config
-from curiosity.state import TrainingState
-from curiosity.tracking import DiskFull, LeaseLost, Tracker, TrackingOutage, full_disk
+from curiosity.run.checkpoints import load_checkpoint, save_checkpoint
+from curiosity.run.errors import DiskFull, LeaseLost, TrackingOutage, full_disk
+from curiosity.run.state import TrainingState
+from curiosity.run.tracker import Tracker
 
 log = logging.getLogger(__name__)
 
@@ -58,8 +60,9 @@ class Spool:
 def newest_checkpoint(tracker: Tracker, spool: Spool) -> dict | None:
     """The run's newest usable checkpoint: the store's, or the spool's if an outage left a later one."""
     load = lambda path: torch.load(path, map_location="cpu", weights_only=True)  # noqa: E731
-    stored = tracker.load_checkpoint(load)
-    local = spool.load({"run_key": tracker.run_key, "run_id": tracker.run_id})
+    mine = {"run_key": tracker.run_key, "run_id": tracker.run_id}  # never another run's checkpoint
+    stored = load_checkpoint(tracker.client, tracker.uri, tracker.run_id, load, expect=mine)
+    local = spool.load(mine)
     if local is not None and local["update"] > (stored["update"] if stored else 0):
         log.warning("resuming from the local checkpoint %s (update %d), written while the store was down",
                     spool.path, local["update"])  # fmt: skip
@@ -120,7 +123,7 @@ class Saver:
 
     def _upload(self, ckpt: dict) -> None:
         tracker, rows = self.tracker, ckpt["curve"]
-        tracker.save_checkpoint(lambda path: torch.save(ckpt, path), ckpt["update"])
+        save_checkpoint(tracker, lambda path: torch.save(ckpt, path), ckpt["update"])
         tracker.log_rows([row for row in rows if row["step"] > self.flushed_step])
         tracker.log_curve(rows)
         self.saved_update, self.flushed_step = ckpt["update"], rows[-1]["step"] if rows else self.flushed_step

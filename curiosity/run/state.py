@@ -9,16 +9,17 @@ from __future__ import annotations
 import copy
 import random
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import torch
 
-from curiosity.agent import Agent, RandomAgent
+from curiosity.algo.agent import Agent, RandomAgent
+from curiosity.algo.ppo import make_optimizer
+from curiosity.algo.reward import RewardNormalizer
 from curiosity.config import Config, ConfigError, PolicyKind, Precision
 from curiosity.envs import env_fn, random_agent_obs_stats
-from curiosity.episodes import EpisodeStats
-from curiosity.ppo import make_optimizer
-from curiosity.reward import RewardNormalizer
+from curiosity.run.episodes import EpisodeStats
 
 CHECKPOINT_VERSION = 1
 
@@ -44,6 +45,14 @@ def restore_rng(state: dict, rng: np.random.Generator) -> None:
         torch.cuda.set_rng_state_all(state["cuda"])
 
 
+class Learner(NamedTuple):
+    """What PPO updates (curiosity.algo.ppo.learn's first three arguments)."""
+
+    agent: Agent
+    optimizer: torch.optim.Optimizer
+    reward_norm: RewardNormalizer
+
+
 @dataclass
 class TrainingState:
     agent: Agent | RandomAgent
@@ -59,11 +68,11 @@ class TrainingState:
     def learning(self) -> bool:
         return self.learner() is not None
 
-    def learner(self) -> tuple[Agent, torch.optim.Optimizer, RewardNormalizer] | None:
+    def learner(self) -> Learner | None:
         """What PPO updates: the agent, its optimiser and the reward normaliser; None for the random agent."""
         if not isinstance(self.agent, Agent) or self.optimizer is None or self.reward_norm is None:
             return None
-        return self.agent, self.optimizer, self.reward_norm
+        return Learner(self.agent, self.optimizer, self.reward_norm)
 
     def state_dict(self) -> dict:
         state = {
@@ -74,13 +83,12 @@ class TrainingState:
             "rng": rng_state(self.rng),
             "curve": self.curve,
         }
-        parts = self.learner()
-        if parts is not None:
-            agent, optimizer, reward_norm = parts
+        learner = self.learner()
+        if learner is not None:
             state |= {
-                "agent": agent.state_dict(),
-                "optimizer": optimizer.state_dict(),
-                "reward_norm": reward_norm.state_dict(),
+                "agent": learner.agent.state_dict(),
+                "optimizer": learner.optimizer.state_dict(),
+                "reward_norm": learner.reward_norm.state_dict(),
             }
         return state
 
@@ -89,12 +97,11 @@ class TrainingState:
         return copy.deepcopy(self.state_dict())
 
     def load_state_dict(self, state: dict, device: torch.device) -> None:
-        parts = self.learner()
-        if parts is not None:
-            agent, optimizer, reward_norm = parts
-            agent.load_state_dict(state["agent"])
-            optimizer.load_state_dict(state["optimizer"])
-            reward_norm.load_state_dict(state["reward_norm"], device)
+        learner = self.learner()
+        if learner is not None:
+            learner.agent.load_state_dict(state["agent"])
+            learner.optimizer.load_state_dict(state["optimizer"])
+            learner.reward_norm.load_state_dict(state["reward_norm"], device)
         self.episodes.load_state_dict(state["episodes"])
         restore_rng(state["rng"], self.rng)
         self.update, self.elapsed_s, self.curve = state["update"], state["elapsed_s"], list(state["curve"])

@@ -48,7 +48,7 @@ OBS_SHAPE = (4, 84, 84)  # every family's observation (curiosity/envs: the famil
 
 
 def rollout_bytes(num_envs: int, num_steps: int, obs_shape: tuple[int, ...] = OBS_SHAPE) -> int:
-    """Bytes of one rollout's buffers (curiosity/rollout.py: frames, episode starts, actions, log-probs,
+    """Bytes of one rollout's buffers (curiosity/algo/rollout.py: frames, episode starts, actions, log-probs,
     values, rewards, dones): each observation's newest frame once, plus x_0's stack."""
     k, h, w = obs_shape
     per_step = 8 + 8 + 4 + 4 + 4 + 1

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import torch
 
-from curiosity.agent import Agent
-from curiosity.rollout import Rollout
+from curiosity.algo.agent import Agent
+from curiosity.algo.rollout import Rollout
 
 SAMPLES_PER_CHUNK = 2048  # 16 envs x 128 steps: the reference's 8 chunks of its 128 envs
 

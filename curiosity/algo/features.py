@@ -14,9 +14,9 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from curiosity.actions import ActionHeads
+from curiosity.algo.actions import ActionHeads
+from curiosity.algo.networks import SmallConvNet, fc, glorot_, leaky_relu
 from curiosity.config import Feat, FeatConfig
-from curiosity.networks import SmallConvNet, fc, glorot_, leaky_relu
 
 
 @dataclass

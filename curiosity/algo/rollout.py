@@ -44,7 +44,7 @@ class Segments:
 class Rollout:
     frames: torch.Tensor  # (E, T + K, H, W) uint8: x_0's K frames, then the newest frame of x_1 .. x_T
     starts: torch.Tensor  # (E, T + 1) int64: index in frames of x_t's episode's first frame, -1 if before x_0
-    actions: torch.Tensor  # (E, T) int64: a_t (the joint action, whatever the heads: curiosity/actions.py)
+    actions: torch.Tensor  # (E, T) int64: a_t (the joint action, whatever the heads: curiosity/algo/actions.py)
     logp: torch.Tensor  # (E, T) log pi(a_t | x_t) at collection time
     values: torch.Tensor  # (E, T) V(x_t)
     last_values: torch.Tensor  # (E,) V(x_T)

@@ -8,10 +8,8 @@ finishes only what is missing.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
-import math
 import os
 import signal
 import sys
@@ -27,19 +25,25 @@ from mlflow import MlflowClient
 from omegaconf import DictConfig, OmegaConf
 
 from curiosity.config import Config, ConfigError, PolicyKind, TrackingConfig
-from curiosity.cores import available_cores, cpu_share, is_multirun
-from curiosity.estimate import JobCost, grid_cost, job_cost
+from curiosity.process import available_cores, git_sha, redact
+from curiosity.run.errors import Outcome, stop_reason
+from curiosity.run.store import RunState, lookup_state, prepare_experiment
 from curiosity.schema import (
+    GIT_SHA_TAG,
     IS_SWEEP_TAG,
+    NOTE_TAG,
+    OVERRIDES_TAG,
+    PARENT_RUN_ENV,
     SWEEP_KEY_TAG,
     SWEEP_TAG,
-    VOLATILE_KEYS,
+    SWEEPER_PARAMS_TAG,
     dashboard,
-    redact,
     run_key,
     tracking_uri,
 )
-from curiosity.tracking import PARENT_RUN_ENV, git_sha, lookup_state, prepare_experiment, stop_reason
+from curiosity.study.cores import cpu_share, is_multirun
+from curiosity.study.estimate import JobCost, grid_cost, job_cost
+from curiosity.study.grid import describe_sweep, each_value_composes, sweep_key, sweeper_params
 
 log = logging.getLogger(__name__)
 
@@ -55,7 +59,7 @@ def describe(cfg: Config) -> str:
     return text + (f" init_from={cfg.init_from}" if cfg.init_from else "")
 
 
-def dry_run(cfg: Config) -> tuple[str, JobCost]:
+def dry_run(cfg: Config) -> tuple[RunState, JobCost]:
     """One line: what this job is and what a real launch would do with it, and what it would cost.
 
     Creates nothing. A single run prints its estimate here; a sweep's is summed at its end.
@@ -156,73 +160,6 @@ def scrub_hydra_files() -> None:
             pass
 
 
-def describe_sweep(config: DictConfig) -> str:
-    """The parent run's description on the dashboard: the command, the grid and how many jobs it makes."""
-    grid = {k: [v.strip() for v in str(vals).split(",")] for k, vals in _params(config).items()}
-    for override in config.hydra.overrides.task:
-        key, _, value = override.partition("=")
-        if "," in value:
-            grid[key] = [v.strip() for v in value.split(",")]
-    jobs = math.prod(len(values) for values in grid.values())
-    lines = [f"Sweep `{config.hydra.job.config_name}`: `python run.py -m {' '.join(config.hydra.overrides.task)}`", ""]
-    lines += [f"- **{key}**: {', '.join(values)}" for key, values in grid.items()]
-    lines += ["", f"{jobs} jobs. Its runs are this run's children (`tags.mlflow.parentRunId`)."]
-    return "\n".join(lines)
-
-
-def _params(config: DictConfig) -> dict:
-    """The sweeper params set by configs (env=atari48, a sweep file), as plain strings."""
-    params = config.hydra.sweeper.get("params")
-    return {} if params is None else dict(OmegaConf.to_container(params, resolve=True))  # type: ignore[arg-type]
-
-
-def sweep_key(config: DictConfig) -> str:
-    """Identity of a sweep: its primary config, its sweeper params and its command-line overrides.
-
-    Launch-only settings (launcher, dry_run, device, ...) are left out, so re-launching the same
-    sweep on another launcher finds the same parent run.
-    """
-    volatile = (*VOLATILE_KEYS, "hydra")
-    task = sorted(o for o in config.hydra.overrides.task if o.lstrip("+~").split("=")[0].split(".")[0] not in volatile)
-    blob = json.dumps({"config": config.hydra.job.config_name, "params": _params(config), "task": task}, sort_keys=True)
-    return hashlib.sha256(blob.encode()).hexdigest()[:12]
-
-
-def each_value_composes(config: DictConfig) -> bool:
-    """Whether every value of every swept key composes: checked before the parent run (and a store) exist.
-
-    Hydra's sweeper composes each job, but only after on_multirun_start, so a typo in one value
-    (`feat=rf,nope`, `feat.dim=8,abc`) would leave a new store and an empty parent run behind. One
-    composition per value, not per job: each value with the first of the others.
-    """
-    if "BasicSweeper" not in str(config.hydra.sweeper.get("_target_", "")):
-        return True  # another sweeper's params have their own syntax (intervals, choices)
-    from hydra.core.global_hydra import GlobalHydra
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-
-    loader = GlobalHydra.instance().config_loader()
-    parsed = OverridesParser.create(config_loader=loader).parse_overrides(
-        [f"{k}={v}" for k, v in _params(config).items()] + list(config.hydra.overrides.task)
-    )  # the order BasicSweeper.sweep uses: the config's params, then the command line (which wins)
-    choices: dict[str, list[str]] = {}
-    for override in parsed:
-        key = override.get_key_element()
-        if override.is_discrete_sweep():
-            choices[key] = [f"{key}={value}" for value in override.sweep_string_iterator()]
-        else:
-            choices[key] = [f"{key}={override.get_value_element_as_str()}"]
-    first = {key: values[0] for key, values in choices.items()}
-    jobs = [list(first.values())] + [
-        list((first | {key: value}).values()) for key, values in choices.items() for value in values[1:]
-    ]
-    try:
-        for overrides in jobs:
-            loader.load_sweep_config(master_config=config, sweep_overrides=overrides)
-    except Exception:  # Hydra's error, which its own check reports in its words
-        return False
-    return True
-
-
 class SweepCallback(Callback):
     """Before the jobs: create the store once and the sweep's parent run. After: list what failed."""
 
@@ -256,10 +193,10 @@ class SweepCallback(Callback):
                 IS_SWEEP_TAG: "true",
                 SWEEP_TAG: name,
                 SWEEP_KEY_TAG: key,
-                "overrides": redact(" ".join(config.hydra.overrides.task))[:5000],
-                "sweeper_params": redact(json.dumps(_params(config)))[:5000],
-                "git_sha": git_sha(),
-                "mlflow.note.content": redact(describe_sweep(config)),  # the dashboard's run description
+                OVERRIDES_TAG: redact(" ".join(config.hydra.overrides.task))[:5000],
+                SWEEPER_PARAMS_TAG: redact(json.dumps(sweeper_params(config)))[:5000],
+                GIT_SHA_TAG: git_sha(),
+                NOTE_TAG: redact(describe_sweep(config)),  # the dashboard's run description
             }
             run = client.create_run(experiment_id, run_name=name, tags=tags)
             client.set_terminated(
@@ -290,7 +227,8 @@ class SweepCallback(Callback):
         if costs:
             print("\n".join(grid_cost(list(costs.values()), available_cores(), len(outcomes))), flush=True)
         # An outage, disk-full or lost-lease cell is not lost (its state is kept) but the sweep is not done either.
-        labels = {"failed": "FAILED", "outage": "STORE DOWN", "disk full": "DISK FULL", "lease lost": "LEASE LOST"}
+        labels = {Outcome.FAILED: "FAILED", Outcome.OUTAGE: "STORE DOWN", Outcome.DISK_FULL: "DISK FULL",
+                  Outcome.LEASE_LOST: "LEASE LOST"}  # fmt: skip
         failed = sorted((o for o in outcomes if o["status"] in labels), key=lambda o: o["job"])
         for outcome in failed:
             label = labels[outcome["status"]]

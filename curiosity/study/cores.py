@@ -6,20 +6,11 @@ job), so `threads=0` and `env_workers=-1` become the job's share rather than eve
 
 from __future__ import annotations
 
-import os
-
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from curiosity.config import Config, ConfigError
-
-
-def available_cores() -> int:
-    """Cores this process may use: its affinity, or its SLURM allocation when SLURM does not pin CPUs."""
-    cores = len(os.sched_getaffinity(0))
-    slurm = os.environ.get("SLURM_CPUS_PER_TASK")
-    return min(cores, int(slurm)) if slurm and slurm.isdigit() else cores
 
 
 def is_multirun() -> bool:

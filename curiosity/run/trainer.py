@@ -21,28 +21,42 @@ from omegaconf import OmegaConf
 from tqdm import tqdm
 
 from curiosity import process
+from curiosity.algo.ppo import learn
+from curiosity.algo.rollout import RolloutCollector
 from curiosity.config import Config, PolicyKind, Precision, flatten, to_plain
-from curiosity.cores import available_cores
 from curiosity.envs import action_heads, env_fn, env_label, make_vec_env
-from curiosity.finetune import initial_weights
-from curiosity.ppo import learn
-from curiosity.rollout import RolloutCollector
-from curiosity.saver import Saver, Spool, newest_checkpoint
+from curiosity.process import available_cores, git_sha, redact
+from curiosity.run.errors import Diverged, LeaseLost, Outcome, Preempted
+from curiosity.run.finetune import initial_weights
+from curiosity.run.saver import Saver, Spool, newest_checkpoint
+from curiosity.run.state import TrainingState, build_state
+from curiosity.run.store import RunState, lookup_state, share_with_sweep
+from curiosity.run.tracker import Tracker
+from curiosity.run.video import record_video
 from curiosity.schema import (
+    AGENT_TAG,
     CONFIG_ARTIFACT,
     CORES_TAG,
+    ENV_FAMILY_TAG,
+    ENV_TAG,
+    EXT_RETURN_MEAN,
+    EXT_ROLLOUT_REWARD,
+    FEAT_TAG,
+    GIT_SHA_TAG,
     HARDWARE_TAG,
+    INT_REWARD_MEAN,
     MALLOC_TAG,
     MUST_BE_FINITE,
+    PERF_ENV_S,
+    PERF_ROLLOUT_S,
+    PERF_SPS,
+    SCALE_TAG,
+    SEED_TAG,
     VIDEO_ARTIFACT,
     dashboard,
-    redact,
     run_key,
     tracking_uri,
 )
-from curiosity.state import TrainingState, build_state
-from curiosity.tracking import Diverged, LeaseLost, Preempted, Tracker, git_sha, lookup_state, share_with_sweep
-from curiosity.video import record_video
 
 log = logging.getLogger(__name__)
 
@@ -68,7 +82,7 @@ def set_tf32(allowed: bool) -> None:
 
 def slow_bf16(precision: Precision, device: torch.device) -> str | None:
     """Why precision=bf16 would be slow here, or None. oneDNN has bf16 kernels for AVX-512 and AMX CPUs
-    only; elsewhere (AVX2) bf16 convolutions take a fallback path (benchmarks/RESULTS.md, 2026-12-17)."""
+    only; elsewhere (AVX2) bf16 convolutions take a fallback path (measured: docs/measurements.md)."""
     if precision != Precision.bf16 or device.type != "cpu" or torch.ops.mkldnn._is_mkldnn_bf16_supported():
         return None
     isa = torch.backends.cpu.get_cpu_capability()
@@ -84,8 +98,8 @@ def env_seeds(seed: int, start_update: int, num_envs: int) -> list[int]:
     return [int(s) for s in np.random.SeedSequence([seed, start_update]).generate_state(num_envs)]
 
 
-def train(cfg: Config, parent_run_id: str | None = None) -> str:
-    """Train one run to its budget (a child of `parent_run_id` if new). Returns 'finished' or 'already finished'.
+def train(cfg: Config, parent_run_id: str | None = None) -> Outcome:
+    """Train one run to its budget (a child of `parent_run_id` if new). Returns FINISHED or ALREADY_FINISHED.
 
     Everything that can fail on the config's account (the env, init_from, the observation
     statistics) happens before the run exists in the store.
@@ -93,10 +107,10 @@ def train(cfg: Config, parent_run_id: str | None = None) -> str:
     key = run_key(cfg)
     uri = tracking_uri(cfg.tracking)
     found = lookup_state(uri, cfg.tracking.experiment, key)
-    if found == "finished":
+    if found == RunState.FINISHED:
         log.info("run_key %s already finished; nothing to do", key)
         share_with_sweep(uri, cfg.tracking.experiment, key, parent_run_id)
-        return "already finished"
+        return Outcome.ALREADY_FINISHED
     torch.set_num_threads(cfg.threads or available_cores())
     device = resolve_device(cfg.device)
     set_tf32(cfg.tf32)
@@ -105,23 +119,23 @@ def train(cfg: Config, parent_run_id: str | None = None) -> str:
     probe = env_fn(cfg.env)()
     obs_shape, heads = probe.observation_space.shape, action_heads(probe)
     probe.close()
-    fresh = found == "new"
+    fresh = found == RunState.NEW
     init = initial_weights(cfg, uri) if cfg.init_from else None
     state = build_state(cfg, obs_shape, heads, device, obs_stats=fresh, init=init)
 
     learning = cfg.agent.policy == PolicyKind.ppo
     label, feat = env_label(cfg.env), cfg.feat.kind.value if learning else "none"
     hardware = torch.cuda.get_device_name(device) if device.type == "cuda" else device.type
-    tags = {"env": label, "env_family": cfg.env.kind, "feat": feat, "agent": cfg.agent.name,
-            "scale": cfg.scale.name, "seed": str(cfg.seed), "git_sha": git_sha(), HARDWARE_TAG: hardware,
+    tags = {ENV_TAG: label, ENV_FAMILY_TAG: cfg.env.kind, FEAT_TAG: feat, AGENT_TAG: cfg.agent.name,
+            SCALE_TAG: cfg.scale.name, SEED_TAG: str(cfg.seed), GIT_SHA_TAG: git_sha(), HARDWARE_TAG: hardware,
             CORES_TAG: str(torch.get_num_threads()), MALLOC_TAG: process.MALLOC}  # fmt: skip
     name = f"{label}-{feat if learning else cfg.agent.name}-s{cfg.seed}"
     with Tracker(cfg.tracking, key, name, tags, parent_run_id) as tracker, preemption_signals():
         log.info("MLflow store %s (run %s, run_key %s)", tracker.uri, tracker.run_id, key)
         log.info("dashboard: %s", dashboard(tracker.uri, tracker.experiment_id))
-        if tracker.state == "finished":
+        if tracker.state == RunState.FINISHED:
             share_with_sweep(uri, cfg.tracking.experiment, key, parent_run_id)
-            return "already finished"
+            return Outcome.ALREADY_FINISHED
         ckpt = newest_checkpoint(tracker, Spool(cfg.tracking.spool_dir, tracker.run_id))
         if ckpt is not None:
             state.load_state_dict(ckpt, device)
@@ -139,7 +153,7 @@ def train(cfg: Config, parent_run_id: str | None = None) -> str:
         if cfg.video.enabled and learning:
             log_video(cfg, state, tracker, device)
         tracker.finish()
-    return "finished"
+    return Outcome.FINISHED
 
 
 def start_run(cfg: Config, tracker: Tracker, init: tuple[dict, str] | None) -> None:
@@ -173,17 +187,18 @@ def run_loop(cfg: Config, state: TrainingState, tracker: Tracker, device: torch.
             start = time.perf_counter()
             rollout = collector.collect(state.agent)
             rollout_s = time.perf_counter() - start
-            parts = state.learner()
-            metrics = learn(*parts, rollout, cfg.agent, state.rng) if parts else {}
+            learner = state.learner()  # None for the random agent, which learns nothing
+            metrics = {} if learner is None else learn(learner.agent, learner.optimizer, learner.reward_norm, rollout,
+                                                         cfg.agent, state.rng)  # fmt: skip
             seconds = time.perf_counter() - start
             check_finite(state, metrics, update)
             state.update, state.elapsed_s = update, state.elapsed_s + seconds
             steps = update * batch
             row = {"update": update, "step": steps, "frames": steps * getattr(cfg.env, "frame_skip", 1),
                    "time_s": state.elapsed_s, **state.episodes.add(rollout.episodes),
-                   "ext/rollout_reward": rollout.ext_rewards.sum(1).mean().item(), **metrics,
-                   "perf/sps": batch / seconds, "perf/rollout_s": rollout_s,
-                   "perf/env_s": rollout.env_seconds}  # fmt: skip
+                   EXT_ROLLOUT_REWARD: rollout.ext_rewards.sum(1).mean().item(), **metrics,
+                   PERF_SPS: batch / seconds, PERF_ROLLOUT_S: rollout_s,
+                   PERF_ENV_S: rollout.env_seconds}  # fmt: skip
             state.curve.append(row)
             saver.completed(final=update == num_updates)
             report(bar, row, batch)
@@ -253,11 +268,11 @@ class preemption_signals:
 
 
 def log_video(cfg: Config, state: TrainingState, tracker: Tracker, device: torch.device) -> None:
-    parts = state.learner()
-    assert parts is not None, "only a learning agent is filmed"
+    learner = state.learner()
+    assert learner is not None, "only a learning agent is filmed"
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / Path(VIDEO_ARTIFACT).name
-        info = record_video(parts[0], cfg.env, path, cfg.video.max_steps, cfg.seed, device)
+        info = record_video(learner.agent, cfg.env, path, cfg.video.max_steps, cfg.seed, device)
         tracker.log_artifact(path, str(Path(VIDEO_ARTIFACT).parent))
     log.info("gameplay video: %d steps, return %.1f (artifact %s)", info["steps"], info["return"], VIDEO_ARTIFACT)
 
@@ -268,11 +283,11 @@ def progress_bar(cfg: Config, initial: int, total: int) -> tqdm:
 
 
 def report(bar: tqdm, row: dict, batch: int) -> None:
-    ret = row.get("ext/return_mean", float("nan"))
-    int_rew = row.get("int/reward_mean", float("nan"))
+    ret = row.get(EXT_RETURN_MEAN, float("nan"))
+    int_rew = row.get(INT_REWARD_MEAN, float("nan"))
     if bar.disable:
         log.info("update %d  steps %d  sps %.0f  ext return %.2f  int reward %.4g",
-                 row["update"], row["step"], row["perf/sps"], ret, int_rew)  # fmt: skip
+                 row["update"], row["step"], row[PERF_SPS], ret, int_rew)  # fmt: skip
     else:
-        bar.set_postfix(sps=f"{row['perf/sps']:.0f}", ext_ret=f"{ret:.2f}", int_rew=f"{int_rew:.3g}")
+        bar.set_postfix(sps=f"{row[PERF_SPS]:.0f}", ext_ret=f"{ret:.2f}", int_rew=f"{int_rew:.3g}")
         bar.update(batch)

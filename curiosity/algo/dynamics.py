@@ -1,6 +1,6 @@
 """Forward-dynamics models f(phi(x_t), a_t) -> phi(x_{t+1}) (docs/authors-code.md §3.4, §3.5).
 
-The action is one-hot (one per head, side by side: curiosity/actions.py) and concatenated to the
+The action is one-hot (one per head, side by side: curiosity/algo/actions.py) and concatenated to the
 input of every layer. The prediction error, averaged
 over feature dims, is both the intrinsic reward and the dynamics loss.
 """
@@ -13,8 +13,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from curiosity.actions import ActionHeads
-from curiosity.networks import fc, glorot_, leaky_relu
+from curiosity.algo.actions import ActionHeads
+from curiosity.algo.networks import fc, glorot_, leaky_relu
 
 
 def prediction_error(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:

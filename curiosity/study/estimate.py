@@ -4,8 +4,9 @@ A dry run prices each job from throughput measured here, in this order:
   1. finished runs of the same settings in the store (same env family, feat, agent, precision, env
      and step counts, epochs, minibatches), on the same kind of hardware (their `hardware` tag) and,
      on CPU, with the same allocator as this process (their `malloc` tag: with `CURIOSITY_MALLOC=retain`
-     the optimisation epochs run 1.1-1.4x faster);
-  2. else benchmarks/RESULTS.md: the newest row of the same family, feat and precision (on CPU, of
+     the optimisation epochs run faster);
+  2. else the benchmark runs recorded in benchmarks/results.jsonl (benchmarks/throughput.py and
+     gpu_check.sh append them): the newest row of the same family, feat and precision (on CPU, of
      the same allocator if there is one, else saying which it used), its part timings scaled to the
      job's epochs (env, policy and reward time per step stay, optimisation time grows with the
      epochs); the random agent at the row's env-only speed.
@@ -17,7 +18,7 @@ parallel jobs sharing the machine make roughly true).
 from __future__ import annotations
 
 import functools
-import re
+import json
 import statistics
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -26,15 +27,24 @@ from mlflow import MlflowClient
 
 from curiosity import process
 from curiosity.config import Config, PolicyKind
-from curiosity.schema import ALWAYS_LOGGED, CORES_TAG, HARDWARE_TAG, MALLOC_TAG, RUN_KEY_TAG
-from curiosity.tracking import sqlite_path
+from curiosity.run.store import RunState, sqlite_path
+from curiosity.schema import (
+    AGENT_TAG,
+    ALWAYS_LOGGED,
+    CORES_TAG,
+    ENV_FAMILY_TAG,
+    FEAT_TAG,
+    HARDWARE_TAG,
+    MALLOC_TAG,
+    RUN_KEY_TAG,
+)
 
-RESULTS = Path(__file__).resolve().parent.parent / "benchmarks" / "RESULTS.md"
+RESULTS = Path(__file__).resolve().parents[2] / "benchmarks" / "results.jsonl"  # benchmarks/results.py writes it
 # The params of a run that set its speed (as logged by the trainer: flattened config keys).
 SPEED_PARAMS = ("precision", "scale.num_envs", "scale.num_steps", "agent.update_epochs", "agent.num_minibatches")
 STORE_RUNS = 5  # newest matching runs read per setting: enough for a median, cheap for a 576-job grid
 # Runs and benchmark rows from before the `malloc` tag count as glibc's own heap: they are, but for
-# those of 2026-12-16/17, when the kept heap was the default.
+# those of the two days the kept heap was the default (docs/measurements.md).
 UNTAGGED_MALLOC = "system"
 
 
@@ -68,12 +78,12 @@ def settings(cfg: Config) -> tuple:
     return (cfg.env.kind, cfg.feat.kind.value if learning else "none", cfg.agent.name, *map(str, values))
 
 
-def job_cost(cfg: Config, uri: str, key: str, state: str) -> JobCost:
+def job_cost(cfg: Config, uri: str, key: str, state: RunState) -> JobCost:
     """Steps still to train for a job in `state` (new, resumable or finished), and its speeds."""
     steps = cfg.scale.total_steps
-    if state == "finished":
+    if state == RunState.FINISHED:
         steps = 0
-    elif state == "resumable":
+    elif state == RunState.RESUMABLE:
         steps = max(0, steps - done_steps(uri, cfg.tracking.experiment, key))
     speed_key, malloc = settings(cfg), process.MALLOC
     cpu = store_speed(uri, cfg.tracking.experiment, speed_key, False, malloc) or table_speed(speed_key, False, malloc)
@@ -101,8 +111,8 @@ def store_speed(uri: str, experiment: str, key: tuple, gpu: bool, malloc: str = 
     if exp is None:
         return None
     family, feat, agent, *values = key
-    query = (f"attributes.status = 'FINISHED' and tags.env_family = '{family}' and tags.feat = '{feat}' "
-             f"and tags.agent = '{agent}' and tags.{HARDWARE_TAG} {'!=' if gpu else '='} 'cpu'")  # fmt: skip
+    query = (f"attributes.status = 'FINISHED' and tags.{ENV_FAMILY_TAG} = '{family}' and tags.{FEAT_TAG} = '{feat}' "
+             f"and tags.{AGENT_TAG} = '{agent}' and tags.{HARDWARE_TAG} {'!=' if gpu else '='} 'cpu'")  # fmt: skip
     found = client.search_runs([exp.experiment_id], query, order_by=["attributes.start_time DESC"], max_results=200)
     same = [r for r in found if tuple(r.data.params.get(p) for p in SPEED_PARAMS) == tuple(values)]
     if not gpu:
@@ -124,35 +134,18 @@ def store_speed(uri: str, experiment: str, key: tuple, gpu: bool, malloc: str = 
     return Speed(statistics.median(speeds), cores, what)
 
 
-_SECTION = re.compile(
-    r"^## (?P<when>[\d-]+ [\d:]+): (?P<label>[^,]+), (?P<envs>\d+) envs x (?P<steps>\d+) steps, "
-    r"(?P<epochs>\d+) epochs x (?P<mbs>\d+) minibatches, .*device (?P<device>\w+)(?:.*, malloc (?P<malloc>\w+))?"
-)
-BENCHMARK_COLUMNS = ("feat", "precision", "end-to-end SPS", "env", "policy", "reward", "optimisation", "env-only SPS")
-_MACHINE = re.compile(r"^Machine: .*, (?P<cores>\d+) cores .*GPU: (?P<gpu>[^,]+),")
-
-
 def benchmark_rows(path: Path = RESULTS) -> list[dict]:
-    """Every row of the benchmark's appended tables, with its section's settings and machine."""
+    """Every row of the benchmark runs recorded in `path` (benchmarks/results.jsonl), in the order they
+    were appended, each with its run's date, settings and machine."""
     if not path.exists():
         return []
-    rows, section, header = [], None, None
+    rows = []
     for line in path.read_text().splitlines():
-        if line.startswith("## "):  # a section of the benchmark's own, or prose (its tables are not rows)
-            match = _SECTION.match(line)
-            section, header = (dict(match.groupdict()) if match else None), None
-            if section:
-                section["malloc"] = section["malloc"] or UNTAGGED_MALLOC
-        elif section and (match := _MACHINE.match(line)):
-            section |= match.groupdict()
-        elif section and line.startswith("|") and not line.startswith("|---"):
-            cells = [c.strip() for c in line.strip().strip("|").split("|")]
-            if header is None:
-                header = cells
-            elif len(cells) == len(header) and set(BENCHMARK_COLUMNS) <= set(header):
-                rows.append(section | dict(zip(header, cells, strict=True)))
-        elif not line.strip() and header:
-            header = None  # a table ended
+        if line.strip():
+            run = json.loads(line)
+            where = {"when": run["when"], "cores": run["machine"]["cores"], "gpu": run["machine"]["gpu"]}
+            setup = run["settings"] | {"malloc": run["settings"]["malloc"] or UNTAGGED_MALLOC}
+            rows += [setup | where | row for row in run["rows"]]
     return rows
 
 
@@ -162,37 +155,35 @@ def family_of(label: str) -> str:
     return named.get(label, "mario" if label.startswith("Mario-") else "atari")
 
 
-def _seconds(cell: str) -> float:
-    return float(cell.removesuffix(" s"))
-
-
 @functools.lru_cache(maxsize=256)
 def table_speed(key: tuple, gpu: bool, malloc: str = "system", path: Path = RESULTS) -> Speed | None:
     family, feat, agent, precision, envs, steps, epochs, _ = key
-    rows = [r for r in benchmark_rows(path) if (r["device"] != "cpu") == gpu and "gpu" in r]
+    rows = [r for r in benchmark_rows(path) if (r["device"] != "cpu") == gpu]
     if feat == "none":  # the random agent steps its envs and nothing else
-        candidates = [r for r in rows if family_of(r["label"]) == family and "env-only SPS" in r]
+        candidates = [r for r in rows if family_of(r["label"]) == family]
         if not candidates:
             return None
-        candidates = [r for r in candidates if r["envs"] == envs] or candidates
+        candidates = [r for r in candidates if r["num_envs"] == int(envs)] or candidates
         row = candidates[-1]
-        section = [float(r["env-only SPS"]) for r in candidates if r["when"] == row["when"]]
+        run = [r["env_only_sps"] for r in candidates if r["when"] == row["when"]]
         note = "the median env-only speed of its rows"
-        return Speed(statistics.median(section), 0 if gpu else int(row["cores"]), _describe(row, note))
-    same_feat = [r for r in rows if r.get("feat") == feat and r.get("precision") == precision]
+        return Speed(statistics.median(run), 0 if gpu else row["cores"], _describe(row, note))
+    same_feat = [r for r in rows if r["feat"] == feat and r["precision"] == precision]
     candidates = [r for r in same_feat if family_of(r["label"]) == family] or same_feat
     if not candidates:
         return None
     if not gpu:  # rows of this process's allocator, where the table has such rows
         candidates = [r for r in candidates if r["malloc"] == malloc] or candidates
-    exact = [r for r in candidates if (r["envs"], r["steps"], r["epochs"]) == (envs, steps, epochs)]
+    exact = [
+        r for r in candidates if (r["num_envs"], r["num_steps"], r["epochs"]) == (int(envs), int(steps), int(epochs))
+    ]
     row = (exact or candidates)[-1]
-    batch = int(row["envs"]) * int(row["steps"])
-    fixed = sum(_seconds(row[k]) for k in ("env", "policy", "reward")) / batch
-    optimisation = _seconds(row["optimisation"]) / batch
-    scale = int(epochs) / int(row["epochs"])
+    batch, parts = row["num_envs"] * row["num_steps"], row["parts_s"]
+    fixed = sum(parts[k] for k in ("env", "policy", "reward")) / batch
+    optimisation = parts["optimisation"] / batch
+    scale = int(epochs) / row["epochs"]
     ceiling = 1 / (fixed + optimisation)
-    sps = float(row["end-to-end SPS"]) / ceiling / (fixed + optimisation * scale)
+    sps = row["e2e_sps"] / ceiling / (fixed + optimisation * scale)
     notes = []
     if family_of(row["label"]) != family:
         notes.append(f"no {family} row: a {row['label']} one")
@@ -200,13 +191,13 @@ def table_speed(key: tuple, gpu: bool, malloc: str = "system", path: Path = RESU
         notes.append(f"scaled from {row['epochs']} to {epochs} epochs")
     if not gpu and row["malloc"] != malloc:
         notes.append(f"measured with malloc {row['malloc']}, not {malloc}")
-    return Speed(sps, 0 if gpu else int(row["cores"]), _describe(row, "; ".join(notes)))
+    return Speed(sps, 0 if gpu else row["cores"], _describe(row, "; ".join(notes)))
 
 
 def _describe(row: dict, note: str) -> str:
     where = row["gpu"] if row["device"] != "cpu" else f"{row['cores']} cores"
-    text = (f"benchmarks/RESULTS.md, {row['when']}: {row['label']}, {row['envs']} envs x {row['steps']} steps, "
-            f"{row['epochs']} epochs, {where}")  # fmt: skip
+    text = (f"benchmarks/results.jsonl, {row['when']}: {row['label']}, {row['num_envs']} envs x "
+            f"{row['num_steps']} steps, {row['epochs']} epochs, {where}")  # fmt: skip
     return text + (f"; {note}" if note else "")
 
 

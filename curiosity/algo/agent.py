@@ -13,11 +13,11 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from curiosity.actions import ActionHeads
+from curiosity.algo.actions import ActionHeads
+from curiosity.algo.dynamics import MLPDynamics, UNetDynamics, prediction_error
+from curiosity.algo.features import Encoding, make_feature_space
+from curiosity.algo.networks import ObsNormalizer, Policy
 from curiosity.config import Feat, FeatConfig
-from curiosity.dynamics import MLPDynamics, UNetDynamics, prediction_error
-from curiosity.features import Encoding, make_feature_space
-from curiosity.networks import ObsNormalizer, Policy
 
 
 def split_next(h: torch.Tensor, num_envs: int, num_steps: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -44,7 +44,7 @@ class Agent(nn.Module):
         ob_std: float,
         bf16: bool = False,
     ):
-        """`actions`: the env's action heads (curiosity/actions.py): their sizes, or one Discrete space's size."""
+        """`actions`: the env's action heads (curiosity/algo/actions.py): their sizes, or one Discrete space's size."""
         super().__init__()
         self.heads = ActionHeads(actions)
         self.bf16 = bf16

@@ -9,8 +9,10 @@ import torch
 from mlflow import MlflowClient
 
 from curiosity.config import INIT_FROM, Config, ConfigError
+from curiosity.run.checkpoints import load_checkpoint
+from curiosity.run.errors import CheckpointError
+from curiosity.run.store import RunState, find_run, sqlite_path
 from curiosity.schema import run_key
-from curiosity.tracking import CheckpointError, find_run, load_checkpoint, sqlite_path
 
 
 def _load(path: Path) -> dict:
@@ -38,8 +40,8 @@ def initial_weights(cfg: Config, uri: str) -> tuple[dict, str]:
         sibling = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, **{key: field_type(match.group("value"))}),
                                       init_from=None)  # fmt: skip
         exp = client.get_experiment_by_name(cfg.tracking.experiment)
-        state, run = find_run(client, exp.experiment_id, run_key(sibling)) if exp else ("new", None)
-        if state != "finished":
+        state, run = find_run(client, exp.experiment_id, run_key(sibling)) if exp else (RunState.NEW, None)
+        if state != RunState.FINISHED:
             raise ConfigError(
                 f"init_from={value!r}: the run to start from (run_key {run_key(sibling)}, env.{key}="
                 f"{match.group('value')}) is {'not finished' if run else 'not in this experiment'}; train it first"

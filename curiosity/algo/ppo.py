@@ -11,12 +11,31 @@ from collections import defaultdict
 import numpy as np
 import torch
 
-from curiosity.actions import ActionHeads
-from curiosity.agent import Agent
+from curiosity.algo.actions import ActionHeads
+from curiosity.algo.agent import Agent
+from curiosity.algo.features import Encoding
+from curiosity.algo.reward import RewardNormalizer, intrinsic_reward, mix_rewards
+from curiosity.algo.rollout import Rollout, Segments
 from curiosity.config import AgentConfig
-from curiosity.features import Encoding
-from curiosity.reward import RewardNormalizer, intrinsic_reward, mix_rewards
-from curiosity.rollout import Rollout, Segments
+from curiosity.schema import (
+    FEAT_VARIANCE,
+    INT_NORM_STD,
+    INT_REWARD_MEAN,
+    INT_REWARD_STD,
+    LOSS_AUX,
+    LOSS_DYNAMICS,
+    LOSS_ENTROPY,
+    LOSS_POLICY,
+    LOSS_TOTAL,
+    LOSS_VALUE,
+    PERF_REWARD_S,
+    PERF_UPDATE_S,
+    PPO_ADV_MEAN,
+    PPO_APPROX_KL,
+    PPO_CLIPFRAC,
+    PPO_EXPLAINED_VARIANCE,
+    PPO_RETURN_MEAN,
+)
 
 
 def learn(
@@ -27,7 +46,8 @@ def learn(
     cfg: AgentConfig,
     rng: np.random.Generator,
 ) -> dict[str, float]:
-    """Reward (with the pre-update networks), advantages, then the PPO epochs; returns this update's metrics."""
+    """Reward (with the pre-update networks), advantages, then the PPO epochs; returns this update's metrics
+    (curiosity/schema.py: LEARN_METRICS)."""
     start = time.perf_counter()
     intrinsic = intrinsic_reward(agent, rollout)
     rewards = mix_rewards(rollout.ext_rewards, intrinsic.rewards, cfg.ext_coeff, cfg.int_coeff)
@@ -43,18 +63,23 @@ def learn(
 
     losses = ppo_update(agent, optimizer, rollout, advantages, returns, intrinsic.features, cfg, rng)
     return {
-        "int/reward_mean": intrinsic.rewards.mean().item(),
-        "int/reward_std": intrinsic.rewards.std(unbiased=False).item(),
-        "int/norm_std": reward_norm.rms.var**0.5,
-        "feat/variance": intrinsic.feature_variance,
-        **{f"loss/{k}": losses[k] for k in ("policy", "value", "entropy", "aux", "dynamics", "total")},
-        "ppo/approx_kl": losses["approx_kl"],
-        "ppo/clipfrac": losses["clipfrac"],
-        "ppo/explained_variance": explained_variance(rollout.values, returns),
-        "ppo/adv_mean": adv_mean,
-        "ppo/return_mean": returns.mean().item(),
-        "perf/reward_s": reward_s,
-        "perf/update_s": time.perf_counter() - start - reward_s,
+        INT_REWARD_MEAN: intrinsic.rewards.mean().item(),
+        INT_REWARD_STD: intrinsic.rewards.std(unbiased=False).item(),
+        INT_NORM_STD: reward_norm.rms.var**0.5,
+        FEAT_VARIANCE: intrinsic.feature_variance,
+        LOSS_POLICY: losses["policy"],
+        LOSS_VALUE: losses["value"],
+        LOSS_ENTROPY: losses["entropy"],
+        LOSS_AUX: losses["aux"],
+        LOSS_DYNAMICS: losses["dynamics"],
+        LOSS_TOTAL: losses["total"],
+        PPO_APPROX_KL: losses["approx_kl"],
+        PPO_CLIPFRAC: losses["clipfrac"],
+        PPO_EXPLAINED_VARIANCE: explained_variance(rollout.values, returns),
+        PPO_ADV_MEAN: adv_mean,
+        PPO_RETURN_MEAN: returns.mean().item(),
+        PERF_REWARD_S: reward_s,
+        PERF_UPDATE_S: time.perf_counter() - start - reward_s,
     }
 
 
@@ -62,7 +87,7 @@ def make_optimizer(agent: Agent, lr: float) -> torch.optim.Adam:
     """One Adam over every trainable parameter, TF's defaults (betas (0.9, 0.999), eps 1e-8).
 
     Fused: one kernel updates every parameter, where the default runs a dozen elementwise passes
-    per tensor (rf's fp32 update 1.10x faster on CPU, benchmarks/RESULTS.md). Same math to float
+    per tensor (faster on CPU: docs/measurements.md). Same math to float
     rounding, given that each gradient has its parameter's memory layout: the fused kernel relies
     on it, and autograd guarantees it.
     """

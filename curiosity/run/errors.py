@@ -1,0 +1,110 @@
+"""What stops a run: the exceptions the trainer raises, and for each the outcome a sweep job records
+and the exit status a single run gives (one table, `STOPS`, that run.py reads)."""
+
+from __future__ import annotations
+
+import errno
+import signal
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import StrEnum
+
+from curiosity.config import ConfigError
+
+
+class RunInProgress(RuntimeError):
+    """The same experiment is being trained by another live process (on this machine or another)."""
+
+
+class CheckpointError(RuntimeError):
+    """No checkpoint of the run can be used: the message says which were tried and why."""
+
+
+class Diverged(RuntimeError):
+    """A quantity that must be finite is not: the run stops FAILED at that update, its last good checkpoint kept."""
+
+
+class TrackingOutage(RuntimeError):
+    """The tracking store stayed unreachable past tracking.outage_minutes: the newest state is on local disk."""
+
+
+class LeaseLost(RuntimeError):
+    """This launch no longer holds its run's lease (taken over, or not renewed for lease_seconds): it stops."""
+
+
+class DiskFull(RuntimeError):
+    """A checkpoint or its metrics did not fit on the disk (or quota): the run stops resumable, its last one kept."""
+
+
+class Preempted(BaseException):
+    """SIGTERM (a scheduler's preemption or time limit): checkpoint, mark the run resumable (KILLED), exit.
+
+    A BaseException, like KeyboardInterrupt, so that no `except Exception` on the way swallows it.
+    `requeue`, set when submitit asked for a requeue (SIGUSR2), is submitit's own signal handler:
+    called once the checkpoint is saved, it requeues the SLURM job, which then resumes the run.
+    """
+
+    requeue: Callable | None = None
+
+
+class Outcome(StrEnum):
+    """What one job of a sweep did: the `status` of its outcome.json, counted in the sweep's last lines.
+    A dry run records its run's `RunState` instead (curiosity/run/store.py)."""
+
+    FINISHED = "finished"
+    ALREADY_FINISHED = "already finished"
+    FAILED = "failed"
+    BUSY = "busy"
+    OUTAGE = "outage"
+    DISK_FULL = "disk full"
+    LEASE_LOST = "lease lost"
+    PREEMPTED = "preempted"
+    INTERRUPTED = "interrupted"
+
+
+@dataclass(frozen=True)
+class Stop:
+    outcome: Outcome
+    exit_code: int  # a single run's exit status (a sweep job records the outcome and goes on)
+
+
+EXIT_BAD_INPUT = 2  # the config, the store or a checkpoint cannot train: the message says why
+
+STOPS: dict[type[BaseException], Stop] = {
+    ConfigError: Stop(Outcome.FAILED, EXIT_BAD_INPUT),
+    CheckpointError: Stop(Outcome.FAILED, EXIT_BAD_INPUT),
+    RunInProgress: Stop(Outcome.BUSY, EXIT_BAD_INPUT),
+    Diverged: Stop(Outcome.FAILED, 3),  # the last good checkpoint is kept
+    LeaseLost: Stop(Outcome.LEASE_LOST, 4),  # its state is in the local spool; run it again
+    DiskFull: Stop(Outcome.DISK_FULL, 74),  # EX_IOERR: the last saved checkpoint is kept; free space, run it again
+    TrackingOutage: Stop(Outcome.OUTAGE, 75),  # EX_TEMPFAIL: its state is on local disk; run it again later
+    Preempted: Stop(Outcome.PREEMPTED, 128 + signal.SIGTERM),  # checkpointed, resumable: the same command again
+    KeyboardInterrupt: Stop(Outcome.INTERRUPTED, 128 + signal.SIGINT),
+}
+
+
+def how_it_stops(err: BaseException) -> Stop | None:
+    """The outcome and exit status of an expected stop; None for anything else (a bug, SystemExit)."""
+    return next((stop for kind, stop in STOPS.items() if isinstance(err, kind)), None)
+
+
+def full_disk(err: BaseException | None) -> bool:
+    """Whether this error, or one it came from, is a full disk or quota (MLflow and SQLAlchemy wrap the OS's)."""
+    seen: set[int] = set()
+    while err is not None and id(err) not in seen:
+        seen.add(id(err))
+        if isinstance(err, OSError) and err.errno in (errno.ENOSPC, errno.EDQUOT):
+            return True
+        if any(words in str(err) for words in ("No space left on device", "database or disk is full")):
+            return True
+        err = err.__cause__ or err.__context__
+    return False
+
+
+def stop_reason(err: BaseException) -> str:
+    """What stopped a run, in the one wording its last log line, its tag and its sweep's outcome share."""
+    if isinstance(err, KeyboardInterrupt):
+        return "SIGINT (Ctrl-C): interrupted; resumable from its last checkpoint"
+    if isinstance(err, Preempted | DiskFull | LeaseLost):
+        return str(err)  # "SIGTERM: preempted; resumable from its last checkpoint", "disk full: ...", ...
+    return f"{type(err).__name__}: {err}" if str(err) else type(err).__name__
