@@ -25,6 +25,10 @@ from mlflow import MlflowClient
 
 from curiosity.config import ConfigError
 from curiosity.envs import FAMILIES
+from curiosity.run.checkpoints import load_checkpoint
+from curiosity.run.errors import CheckpointError, Diverged, RunInProgress
+from curiosity.run.lease import Lease
+from curiosity.run.trainer import train
 from curiosity.schema import (
     CHECKPOINT_SHA_TAG,
     CHECKPOINT_TAG,
@@ -34,9 +38,7 @@ from curiosity.schema import (
     PREVIOUS_CHECKPOINT_TAG,
     STOP_REASON_TAG,
 )
-from curiosity.tracking import CheckpointError, Diverged, Lease, RunInProgress, load_checkpoint
-from curiosity.trainer import train
-from curiosity.validation import validate
+from curiosity.study.validation import validate
 from tests.conftest import PLUMBING, ROOT, cli, copy_of_new_store
 from tests.fault_envs import FaultyAtariConfig
 from tests.services import free_port, mlflow_server, wait_for
@@ -99,7 +101,7 @@ def test_a_nan_reward_stops_the_run_failed_at_that_update_with_the_last_good_che
 
 def test_nan_metrics_are_logged_as_nan(tmp_path, store):
     from curiosity.config import TrackingConfig
-    from curiosity.tracking import Tracker
+    from curiosity.run.tracker import Tracker
 
     with Tracker(TrackingConfig(), "k" * 16, "nan", {}) as tracker:
         tracker.log_rows([{"step": 1, "ppo/explained_variance": float("nan"), "perf/sps": 1.0}])
@@ -293,11 +295,12 @@ def test_no_usable_checkpoint_is_a_one_line_error_and_a_foreign_one_is_refused(f
                                                 (signal.SIGINT, 130, "SIGINT (Ctrl-C): interrupted")])  # fmt: skip
 def test_a_signal_checkpoints_within_seconds_and_the_rerun_resumes(tmp_path, store, signum, code, reason):
     # No timed checkpoint within the test: the only one is what the signal makes the run write.
-    # 12 updates; env workers, which get the signal too, as with a scheduler
+    # 24 updates, so that the run is still training when the test (one of several processes on its
+    # worker's core) sees update 3; env workers, which get the signal too, as with a scheduler
     args = [
         "scale=smoke",
         *PLUMBING,
-        "scale.total_steps=1536",
+        "scale.total_steps=3072",
         "checkpoint_minutes=60",
         "progress=false",
         "env_workers=2",
@@ -309,6 +312,7 @@ def test_a_signal_checkpoints_within_seconds_and_the_rerun_resumes(tmp_path, sto
         if logs and re.search(r"update 3 ", Path(logs[0]).read_text()):
             break
         time.sleep(0.1)
+    assert proc.poll() is None, "the run ended before the signal could be sent"
     os.killpg(proc.pid, signum)  # as a scheduler or a terminal does: the whole process group
     sent = time.time()
     assert proc.wait(timeout=60) == code
@@ -319,7 +323,7 @@ def test_a_signal_checkpoints_within_seconds_and_the_rerun_resumes(tmp_path, sto
     last = Path(logs[0]).read_text().strip().splitlines()[-1]
     assert last.endswith(f"[ERROR] - {run.data.tags[STOP_REASON_TAG]}"), last
     saved = update_of(run.data.tags[CHECKPOINT_TAG])
-    assert 3 <= saved < 12
+    assert 3 <= saved < 24
     assert steps_of(client, run.info.run_id) == [128 * k for k in range(1, saved + 1)]  # the buffered metrics too
     assert not {LEASE_TAG, LEASE_EXPIRES_TAG} & set(run.data.tags)  # released: a requeued job need not wait
 
@@ -328,7 +332,7 @@ def test_a_signal_checkpoints_within_seconds_and_the_rerun_resumes(tmp_path, sto
     assert f"resumed from update {saved}" in out.stdout + out.stderr
     client, after = only_run(store)
     assert after.info.status == "FINISHED" and STOP_REASON_TAG not in after.data.tags
-    assert steps_of(client, run.info.run_id) == [128 * k for k in range(1, 13)]
+    assert steps_of(client, run.info.run_id) == [128 * k for k in range(1, 25)]
 
 
 # -- one trainer per run ----------------------------------------------------------------------------
