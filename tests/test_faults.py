@@ -26,7 +26,7 @@ from mlflow import MlflowClient
 from curiosity.config import ConfigError
 from curiosity.envs import FAMILIES
 from curiosity.run.checkpoints import load_checkpoint
-from curiosity.run.errors import CheckpointError, Diverged, RunInProgress
+from curiosity.run.errors import CheckpointError, Diverged, Preempted, RunInProgress, StopSignals
 from curiosity.run.lease import Lease
 from curiosity.run.trainer import train
 from curiosity.schema import (
@@ -289,6 +289,24 @@ def test_no_usable_checkpoint_is_a_one_line_error_and_a_foreign_one_is_refused(f
 
 
 # -- preemption ------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("signum,stop", [(signal.SIGINT, KeyboardInterrupt), (signal.SIGTERM, Preempted)])
+def test_a_signal_whose_exception_a_finaliser_swallowed_still_stops_the_loop(signum, stop):
+    # Python raises a signal's exception wherever the main thread is; inside a finaliser it is printed
+    # as "Exception ignored" and lost, and the run trained on to its end and exited 0 (seen twice under
+    # load before this check). The loop asks StopSignals.check() after every update.
+    class Finaliser:
+        def __del__(self):
+            os.kill(os.getpid(), signum)
+            for _ in range(10_000):  # the handler runs here, between bytecodes: its exception is lost
+                pass
+
+    with StopSignals() as signals:
+        Finaliser()  # collected at once: its __del__ runs
+        with pytest.raises(stop):
+            signals.check()
+    assert signal.getsignal(signum) in (signal.default_int_handler, signal.SIG_DFL)  # restored
 
 
 @pytest.mark.parametrize("signum,code,reason", [(signal.SIGTERM, 143, "SIGTERM: preempted"),

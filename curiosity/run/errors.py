@@ -1,10 +1,12 @@
-"""What stops a run: the exceptions the trainer raises, and for each the outcome a sweep job records
-and the exit status a single run gives (one table, `STOPS`, that run.py reads)."""
+"""What stops a run: the exceptions the trainer raises (the signals' among them: `StopSignals`), and
+for each the outcome a sweep job records and the exit status a single run gives (one table, `STOPS`,
+that run.py reads)."""
 
 from __future__ import annotations
 
 import errno
 import signal
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import StrEnum
@@ -86,6 +88,60 @@ STOPS: dict[type[BaseException], Stop] = {
 def how_it_stops(err: BaseException) -> Stop | None:
     """The outcome and exit status of an expected stop; None for anything else (a bug, SystemExit)."""
     return next((stop for kind, stop in STOPS.items() if isinstance(err, kind)), None)
+
+
+class StopSignals:
+    """SIGTERM raises Preempted in the main thread, SIGINT KeyboardInterrupt, and each is also kept.
+
+    Kept, because Python raises a signal's exception wherever the main thread is, and there it can be
+    lost: raised inside a finaliser (a `__del__`, a weakref callback the garbage collector runs), it
+    is printed as "Exception ignored" and training goes on, as if the signal never came. So the
+    loop calls `check()` after every update, which raises the kept exception if it got lost.
+    Under submitit, SIGUSR2 means "requeue me" (a time limit near, or a preemption, which sends
+    SIGTERM first), and submitit's handler requeues the job and exits at once, wherever the trainer
+    is. So SIGUSR2 raises Preempted too, and when it came, the exception carries submitit's handler
+    for run.py to call once the checkpoint is saved. A SIGTERM alone (scancel) stops without a
+    requeue. Signals after the first are noted, not raised: the checkpoint must get written.
+    """
+
+    def __enter__(self):
+        self.previous: dict[int, object] = {}
+        self.requeue_requested = False
+        self.stop: BaseException | None = None
+        if threading.current_thread() is not threading.main_thread():
+            return self
+        usr2 = signal.getsignal(signal.SIGUSR2)
+        self.submitit = usr2 if callable(usr2) and "submitit" in getattr(usr2, "__module__", "") else None
+        for signum in (signal.SIGTERM, signal.SIGUSR2) if self.submitit else (signal.SIGTERM,):
+            self.previous[signum] = signal.signal(signum, self._raise)
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # Ctrl-C, unless something else took it
+            self.previous[signal.SIGINT] = signal.signal(signal.SIGINT, self._raise)
+        return self
+
+    def _raise(self, signum, frame):
+        self.requeue_requested |= signum == signal.SIGUSR2
+        for other in self.previous:
+            signal.signal(other, self._note)
+        if signum == signal.SIGINT:
+            self.stop = KeyboardInterrupt()
+        else:
+            self.stop = Preempted(f"{signal.Signals(signum).name}: preempted; resumable from its last checkpoint")
+        raise self.stop
+
+    def _note(self, signum, frame):
+        self.requeue_requested |= signum == signal.SIGUSR2
+
+    def check(self) -> None:
+        """Raise the signal's exception again if the place it was raised at lost it."""
+        if self.stop is not None:
+            raise self.stop
+
+    def __exit__(self, exc_type, exc, tb):
+        for signum, previous in self.previous.items():
+            signal.signal(signum, previous)
+        if isinstance(exc, Preempted) and self.requeue_requested:
+            exc.requeue = self.submitit
+        return False
 
 
 def full_disk(err: BaseException | None) -> bool:

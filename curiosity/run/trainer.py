@@ -8,10 +8,8 @@ from __future__ import annotations
 
 import logging
 import math
-import signal
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -26,7 +24,7 @@ from curiosity.algo.rollout import RolloutCollector
 from curiosity.config import Config, PolicyKind, Precision, flatten, to_plain
 from curiosity.envs import action_heads, env_fn, env_label, make_vec_env
 from curiosity.process import available_cores, git_sha, redact
-from curiosity.run.errors import Diverged, LeaseLost, Outcome, Preempted
+from curiosity.run.errors import Diverged, LeaseLost, Outcome, StopSignals
 from curiosity.run.finetune import initial_weights
 from curiosity.run.saver import Saver, Spool, newest_checkpoint
 from curiosity.run.state import TrainingState, build_state
@@ -130,7 +128,7 @@ def train(cfg: Config, parent_run_id: str | None = None) -> Outcome:
             SCALE_TAG: cfg.scale.name, SEED_TAG: str(cfg.seed), GIT_SHA_TAG: git_sha(), HARDWARE_TAG: hardware,
             CORES_TAG: str(torch.get_num_threads()), MALLOC_TAG: process.MALLOC}  # fmt: skip
     name = f"{label}-{feat if learning else cfg.agent.name}-s{cfg.seed}"
-    with Tracker(cfg.tracking, key, name, tags, parent_run_id) as tracker, preemption_signals():
+    with Tracker(cfg.tracking, key, name, tags, parent_run_id) as tracker, StopSignals() as signals:
         log.info("MLflow store %s (run %s, run_key %s)", tracker.uri, tracker.run_id, key)
         log.info("dashboard: %s", dashboard(tracker.uri, tracker.experiment_id))
         if tracker.state == RunState.FINISHED:
@@ -149,7 +147,7 @@ def train(cfg: Config, parent_run_id: str | None = None) -> Outcome:
                 state = build_state(cfg, obs_shape, heads, device, obs_stats=True, init=init)
             start_run(cfg, tracker, init)
         del ckpt
-        run_loop(cfg, state, tracker, device)
+        run_loop(cfg, state, tracker, device, signals)
         if cfg.video.enabled and learning:
             log_video(cfg, state, tracker, device)
         tracker.finish()
@@ -168,7 +166,7 @@ def start_run(cfg: Config, tracker: Tracker, init: tuple[dict, str] | None) -> N
         log.info("initialised from %s (%s)", cfg.init_from, init[1])
 
 
-def run_loop(cfg: Config, state: TrainingState, tracker: Tracker, device: torch.device) -> None:
+def run_loop(cfg: Config, state: TrainingState, tracker: Tracker, device: torch.device, signals: StopSignals) -> None:
     """Updates until the budget: collect -> learn -> check -> log -> maybe save.
 
     Whatever stops the loop early (a signal, divergence, a crash) saves the last completed update
@@ -203,6 +201,7 @@ def run_loop(cfg: Config, state: TrainingState, tracker: Tracker, device: torch.
             saver.completed(final=update == num_updates)
             report(bar, row, batch)
             saver.check_lease()
+            signals.check()
         saver.wait_for_store()
     except LeaseLost:
         raise  # its state is in the spool; the store's run may be another launch's now
@@ -227,44 +226,6 @@ def check_finite(state: TrainingState, metrics: dict[str, float], update: int) -
             f"diverged at update {update}: {', '.join(bad)} is not finite; the checkpoint of update "
             f"{update - 1} is kept (re-launching resumes from it)"
         )
-
-
-class preemption_signals:
-    """SIGTERM raises Preempted in the main thread (SIGINT already raises KeyboardInterrupt).
-
-    Under submitit, SIGUSR2 means "requeue me" (a time limit near, or a preemption, which sends
-    SIGTERM first), and submitit's handler requeues the job and exits at once, wherever the trainer
-    is. So SIGUSR2 raises Preempted too, and when it came, the exception carries submitit's handler
-    for run.py to call once the checkpoint is saved. A SIGTERM alone (scancel) stops without a
-    requeue. Signals after the first are noted, not raised: the checkpoint must get written.
-    """
-
-    def __enter__(self):
-        self.previous: dict[int, object] = {}
-        self.requeue_requested = False
-        if threading.current_thread() is not threading.main_thread():
-            return self
-        usr2 = signal.getsignal(signal.SIGUSR2)
-        self.submitit = usr2 if callable(usr2) and "submitit" in getattr(usr2, "__module__", "") else None
-        for signum in (signal.SIGTERM, signal.SIGUSR2) if self.submitit else (signal.SIGTERM,):
-            self.previous[signum] = signal.signal(signum, self._raise)
-        return self
-
-    def _raise(self, signum, frame):
-        self.requeue_requested |= signum == signal.SIGUSR2
-        for other in self.previous:
-            signal.signal(other, self._note)
-        raise Preempted(f"{signal.Signals(signum).name}: preempted; resumable from its last checkpoint")
-
-    def _note(self, signum, frame):
-        self.requeue_requested |= signum == signal.SIGUSR2
-
-    def __exit__(self, exc_type, exc, tb):
-        for signum, previous in self.previous.items():
-            signal.signal(signum, previous)
-        if isinstance(exc, Preempted) and self.requeue_requested:
-            exc.requeue = self.submitit
-        return False
 
 
 def log_video(cfg: Config, state: TrainingState, tracker: Tracker, device: torch.device) -> None:
