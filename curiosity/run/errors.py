@@ -101,7 +101,7 @@ class StopSignals:
     SIGTERM first), and submitit's handler requeues the job and exits at once, wherever the trainer
     is. So SIGUSR2 raises Preempted too, and when it came, the exception carries submitit's handler
     for run.py to call once the checkpoint is saved. A SIGTERM alone (scancel) stops without a
-    requeue. Signals after the first are noted, not raised: the checkpoint must get written.
+    requeue. A SIGTERM or SIGUSR2 after the first is noted, not raised: the checkpoint must get written.
     """
 
     def __enter__(self):
@@ -121,7 +121,8 @@ class StopSignals:
     def _raise(self, signum, frame):
         self.requeue_requested |= signum == signal.SIGUSR2
         for other in self.previous:
-            signal.signal(other, self._note)
+            if other != signal.SIGINT:  # a second Ctrl-C still interrupts, as Python's own handler does
+                signal.signal(other, self._note)
         if signum == signal.SIGINT:
             self.stop = KeyboardInterrupt()
         else:
