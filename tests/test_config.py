@@ -19,7 +19,6 @@ from curiosity.config import (
     EnvConfig,
     Feat,
     FeatConfig,
-    TrackingConfig,
     flatten,
     to_plain,
 )
@@ -71,7 +70,6 @@ def test_the_composed_defaults_are_the_schemas_which_the_run_key_rule_reads(comp
     assert {k: v for k, v in composed.items() if defaults[k] != v} == {}
 
 
-GROUP_SECTIONS = {"feat": FeatConfig, "agent": AgentConfig, "tracking": TrackingConfig}
 IDENTITY_KEYS = ("kind", "name")  # what an option file names itself by
 
 

@@ -9,8 +9,16 @@ import pytest
 from mlflow import MlflowClient
 
 from curiosity import process
-from curiosity.study.estimate import RESULTS as ESTIMATE_DATA
-from curiosity.study.estimate import JobCost, Speed, benchmark_rows, grid_cost, job_cost, settings, table_speed
+from curiosity.study.estimate import (
+    BENCHMARK_DATA,
+    JobCost,
+    Speed,
+    benchmark_rows,
+    grid_cost,
+    job_cost,
+    settings,
+    table_speed,
+)
 from curiosity.study.validation import validate
 from tests.conftest import ROOT, cli
 
@@ -101,7 +109,7 @@ def test_results_md_is_generated_from_the_data_the_estimate_reads(monkeypatch):
     monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
     import results as recorded
 
-    assert recorded.DATA == ESTIMATE_DATA  # what the benchmarks record is what dry runs read
+    assert recorded.DATA == BENCHMARK_DATA  # what the benchmarks record is what dry runs read
     assert (ROOT / "benchmarks" / "RESULTS.md").read_text() == recorded.render(recorded.entries())  # not by hand
     assert len(benchmark_rows()) == sum(len(run["rows"]) for run in recorded.entries()) > 0
 

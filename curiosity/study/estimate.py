@@ -39,7 +39,7 @@ from curiosity.schema import (
     RUN_KEY_TAG,
 )
 
-RESULTS = Path(__file__).resolve().parents[2] / "benchmarks" / "results.jsonl"  # benchmarks/results.py writes it
+BENCHMARK_DATA = Path(__file__).resolve().parents[2] / "benchmarks" / "results.jsonl"  # benchmarks/results.py writes it
 # The params of a run that set its speed (as logged by the trainer: flattened config keys).
 SPEED_PARAMS = ("precision", "scale.num_envs", "scale.num_steps", "agent.update_epochs", "agent.num_minibatches")
 STORE_RUNS = 5  # newest matching runs read per setting: enough for a median, cheap for a 576-job grid
@@ -134,7 +134,7 @@ def store_speed(uri: str, experiment: str, key: tuple, gpu: bool, malloc: str = 
     return Speed(statistics.median(speeds), cores, what)
 
 
-def benchmark_rows(path: Path = RESULTS) -> list[dict]:
+def benchmark_rows(path: Path = BENCHMARK_DATA) -> list[dict]:
     """Every row of the benchmark runs recorded in `path` (benchmarks/results.jsonl), in the order they
     were appended, each with its run's date, settings and machine."""
     if not path.exists():
@@ -156,7 +156,7 @@ def family_of(label: str) -> str:
 
 
 @functools.lru_cache(maxsize=256)
-def table_speed(key: tuple, gpu: bool, malloc: str = "system", path: Path = RESULTS) -> Speed | None:
+def table_speed(key: tuple, gpu: bool, malloc: str = "system", path: Path = BENCHMARK_DATA) -> Speed | None:
     family, feat, agent, precision, envs, steps, epochs, _ = key
     rows = [r for r in benchmark_rows(path) if (r["device"] != "cpu") == gpu]
     if feat == "none":  # the random agent steps its envs and nothing else
