@@ -162,7 +162,9 @@ def main() -> None:
     )  # fmt: skip
     sizes = {"num_envs": 32, "num_steps": 128, "updates": 3} if big else {"num_envs": 8, "num_steps": 16, "updates": 2}
     check = argparse.Namespace(**vars(args), **sizes)
-    runs = [lockstep(check, feat, p) for feat in ("rf", "idf") for p in cli.precision.split(",")]
+    # --quick checks the script, not the device: one feature's lockstep (rf; idf's extra loss is the same code path).
+    feats = ("rf", "idf") if big else ("rf",)
+    runs = [lockstep(check, feat, p) for feat in feats for p in cli.precision.split(",")]
     passed = all(r["worst"] <= TOLERANCE for r in runs)
 
     rows = []
