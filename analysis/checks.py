@@ -91,14 +91,43 @@ def _sweeps_of(row: dict) -> tuple[str, ...]:
     return (row["parent_run_id"], *row["shared_with"].split())
 
 
+def _comparable(value: str | None):
+    """A value as `_same` compares it: equal keys for values it calls the same."""
+    if value is None or value != value:  # a run without the param (None, or NaN in a frame) fills no cell
+        return None
+    value = str(value)
+    try:
+        number = float(value)
+    except ValueError:
+        return value.lower()
+    return number if number == number else value.lower()  # NaN is not equal to itself; "nan" is
+
+
+ANY = object()  # the feat of a random agent's run: it fills every feat's cell
+
+
+def _filled(row: dict, keys: list[str]):
+    random = row.get("config.agent.name") == "random"
+    return tuple(ANY if random and k.startswith("feat.") else _comparable(row.get(f"config.{k}")) for k in keys)
+
+
 def missing_cells(runs: pd.DataFrame, parents: list[Run]) -> list[str]:
-    """The cells of each sweep's grid that no run of it fills."""
+    """The cells of each sweep's grid that no run of it fills (`matches`, by lookup: a grid of the
+    paper's size is some 600 cells of as many runs)."""
     issues = []
     rows = runs.to_dict("records")
     for parent in parents:
         mine = parent.info.run_id
         sweep = rows if len(parents) == 1 else [r for r in rows if mine in _sweeps_of(r)]
-        missing = [c for c in expected_cells(parent) if not any(matches(r, c) for r in sweep)]
+        cells = expected_cells(parent)
+        keys = list(cells[0]) if cells else []
+        filled = {_filled(r, keys) for r in sweep}
+        missing = []
+        for cell in cells:
+            exact = tuple(_comparable(cell[k]) for k in keys)
+            any_feat = tuple(ANY if k.startswith("feat.") else _comparable(cell[k]) for k in keys)
+            if exact not in filled and any_feat not in filled:
+                missing.append(cell)
         for cell in missing:
             issues.append("missing cell (no run): " + " ".join(f"{k}={v}" for k, v in cell.items()))
     return issues

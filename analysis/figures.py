@@ -128,7 +128,8 @@ def panels(study: Study, metric: str = RETURN, methods: list[str] | None = None,
     methods = _methods(study, methods)
     envs = sorted(runs[runs.method.isin(methods)].env.unique())
     drawn = study.by_run(metric, x)  # a run without a point of this metric is neither drawn nor counted
-    envs = [e for e in envs if runs[runs.env == e].run_id.isin(drawn).any()]
+    with_points = set(runs.env[runs.run_id.isin(drawn)])
+    envs = [e for e in envs if e in with_points]
     if not envs:
         return None
     rows, cols = _grid(len(envs))
@@ -136,7 +137,7 @@ def panels(study: Study, metric: str = RETURN, methods: list[str] | None = None,
     styles = _styles(methods)
     for ax, env in zip(axes.flat, envs, strict=False):  # the grid may have spare axes
         for method in methods:
-            ids = [i for i in runs[(runs.env == env) & (runs.method == method)].run_id if i in drawn]
+            ids = [i for i in study.cell(env, method) if i in drawn]
             if not ids:
                 continue
             grid = grid_of(drawn, ids, points)
@@ -201,7 +202,7 @@ def iqm_curves(study: Study, metric: str = RETURN, points: int = 40, reps: int =
     for method in methods:
         per_game, count = {}, 0
         for env in envs:
-            ids = [i for i in runs[(runs.env == env) & (runs.method == method)].run_id if i in drawn]
+            ids = [i for i in study.cell(env, method) if i in drawn]
             if ids:
                 per_game[env] = normalize(on_grid(drawn, ids, grid), *scales[env])  # (seeds, points)
                 count += len(ids)

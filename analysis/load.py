@@ -63,10 +63,28 @@ class Study:
     issues: list[str] = field(default_factory=list)
     parent_run_ids: list[str] = field(default_factory=list)  # the sweeps' parent runs (none for an experiment)
     uri: str = ""
+    # Built once, on first use: a Study is not changed after load_study makes it.
     _by_run: dict = field(default_factory=dict, repr=False)
+    _cells: dict = field(default_factory=dict, repr=False)
+    _of_metric: dict = field(default_factory=dict, repr=False)
 
     def finished(self) -> pd.DataFrame:
         return self.runs[self.runs.status == "FINISHED"]
+
+    def cell(self, env: str, method: str) -> list[str]:
+        """The finished runs of one game and method, in the study's order: the tables and figures look
+        each of a big study's cells up here, instead of filtering the runs by two string columns."""
+        if not self._cells:
+            finished = self.finished()
+            self._cells.update(finished.groupby(["env", "method"], sort=False).run_id.agg(list).to_dict())
+            self._cells[None] = []  # built, even for a study without finished runs
+        return self._cells.get((env, method), [])
+
+    def of_metric(self, metric: str) -> pd.DataFrame:
+        """The curves' points of one metric (the long frame, filtered once per metric)."""
+        if metric not in self._of_metric:
+            self._of_metric[metric] = self.curves[self.curves.metric == metric]
+        return self._of_metric[metric]
 
     def by_run(self, metric: str, x: str = "frames") -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """run id -> (x, value) arrays of `metric`, sorted by x: split once, then every table and figure

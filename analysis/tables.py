@@ -38,7 +38,7 @@ EQUAL_FRAMES = (
 def final_values(study: Study, metric: str = RETURN, at: dict[str, float] | None = None) -> pd.DataFrame:
     """One row per finished run: env, method, seed and the run's final value of `metric`; where `at`
     gives a game a frame budget, its value at that budget (its last point at or before it)."""
-    sel = study.curves[study.curves.metric == metric]
+    sel = study.of_metric(metric)
     runs = study.finished()[["run_id", "env", "method", "seed"]]
     if at:
         limit = sel.run_id.map(runs.set_index("run_id").env.map(at)).fillna(np.inf)
@@ -51,7 +51,8 @@ def budgets(study: Study, methods, metric: str = RETURN) -> dict[str, dict[str, 
     """game -> method -> the frames its every run reached (the shortest of its runs' ends)."""
     runs = study.finished()
     runs = runs[runs.method.isin(list(methods))]
-    sel = study.curves[(study.curves.metric == metric) & study.curves.run_id.isin(runs.run_id)]
+    sel = study.of_metric(metric)
+    sel = sel[sel.run_id.isin(runs.run_id)]
     ends = sel.groupby("run_id").frames.max().rename("end")
     per = runs.merge(ends, left_on="run_id", right_index=True).groupby(["env", "method"]).end.min()
     out: dict[str, dict[str, float]] = {}
@@ -76,9 +77,7 @@ def final_returns(study: Study, metric: str = RETURN, at: dict[str, float] | Non
 
 
 def _mean_curve(study: Study, env: str, method: str, metric: str, grid: np.ndarray) -> np.ndarray:
-    runs = study.finished()
-    ids = runs[(runs.env == env) & (runs.method == method)].run_id.tolist()
-    return mean_se(on_grid(study.by_run(metric), ids, grid))[0]
+    return mean_se(on_grid(study.by_run(metric), study.cell(env, method), grid))[0]
 
 
 def compare(study: Study, a: str, b: str, metric: str = RETURN) -> pd.DataFrame:
@@ -94,8 +93,7 @@ def compare(study: Study, a: str, b: str, metric: str = RETURN) -> pd.DataFrame:
     finals = final_returns(study, metric, at).set_index(["env", "method"])
     rows = []
     for env in sorted(set(runs[runs.method == a].env) & set(runs[runs.method == b].env)):
-        ids = runs[(runs.env == env) & runs.method.isin([a, b])].run_id.tolist()
-        grid = grid_of(study.by_run(metric), ids)
+        grid = grid_of(study.by_run(metric), study.cell(env, a) + study.cell(env, b))
         ca, cb = _mean_curve(study, env, a, metric, grid), _mean_curve(study, env, b, metric, grid)
         both = ~np.isnan(ca) & ~np.isnan(cb)
         if len(grid) and not both.any():  # undefined, which is not a loss: the game leaves this comparison, said so
