@@ -87,12 +87,12 @@ def main() -> None:
     from curiosity.algo.ppo import learn
     from curiosity.algo.rollout import RolloutCollector
     from curiosity.config import AgentConfig, AtariConfig, FeatConfig
-    from curiosity.envs import env_fn, make_vec_env, random_agent_obs_stats
+    from curiosity.envs import make_vec_env, random_agent_obs_stats
 
     torch.set_num_threads(args.threads)
     env_cfg, cfg = AtariConfig(game="Breakout"), AgentConfig()
     with make_vec_env(env_cfg, list(range(args.num_envs)), args.threads) as venv:
-        mean, std = random_agent_obs_stats(env_fn(env_cfg), 500, 0)
+        mean, std = random_agent_obs_stats(env_cfg, 500, 0)
         torch.manual_seed(0)
         collector_agent = Agent(venv.observation_shape, venv.action_heads, FeatConfig(), mean, std)
         rollout = RolloutCollector(venv, args.num_steps, torch.device("cpu")).collect(collector_agent)

@@ -67,14 +67,14 @@ def lockstep(args, feat: str, precision: str) -> dict:
     from curiosity.algo.reward import RewardNormalizer
     from curiosity.algo.rollout import RolloutCollector
     from curiosity.config import AgentConfig, Feat, FeatConfig
-    from curiosity.envs import env_fn, make_vec_env, random_agent_obs_stats
+    from curiosity.envs import make_vec_env, random_agent_obs_stats
 
     device = throughput.torch_setup(args)
     cpu = torch.device("cpu")
     env_cfg = throughput.env_config(args)
     cfg = AgentConfig(update_epochs=args.epochs, num_minibatches=args.minibatches)
     with make_vec_env(env_cfg, list(range(args.num_envs)), args.workers) as venv:
-        mean, std = random_agent_obs_stats(env_fn(env_cfg), 500, 0)
+        mean, std = random_agent_obs_stats(env_cfg, 500, 0)
         torch.manual_seed(0)
         reference = Agent(venv.observation_shape, venv.action_heads, FeatConfig(kind=Feat(feat)), mean, std)
         candidate = deepcopy(reference).to(device)
@@ -158,7 +158,7 @@ def main() -> None:
     big = not cli.quick
     args = argparse.Namespace(
         env="atari", game="Breakout", level="1-1", device=device, threads=cores, workers=cores, tf32=False,
-        lumps=1, minibatches=8 if big else 4, epochs=3 if big else 1, storage=False, numerics=False,
+        lumps=1, minibatches=8 if big else 4, epochs=3 if big else 1, storage=False, numerics=False, backend="auto",
     )  # fmt: skip
     sizes = {"num_envs": 32, "num_steps": 128, "updates": 3} if big else {"num_envs": 8, "num_steps": 16, "updates": 2}
     check = argparse.Namespace(**vars(args), **sizes)

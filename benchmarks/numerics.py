@@ -29,13 +29,13 @@ def numerics(env_cfg, feats: list[str], threads: int, num_envs: int = 16, num_st
     from curiosity.algo.reward import intrinsic_reward
     from curiosity.algo.rollout import RolloutCollector
     from curiosity.config import AgentConfig, Feat, FeatConfig
-    from curiosity.envs import env_fn, make_vec_env, random_agent_obs_stats
+    from curiosity.envs import make_vec_env, random_agent_obs_stats
 
     torch.set_num_threads(threads)
     out = {}
     with make_vec_env(env_cfg, list(range(num_envs)), 0) as venv:
         rollout = RolloutCollector(venv, num_steps, torch.device("cpu")).collect(RandomAgent(venv.action_heads))
-        mean, std = random_agent_obs_stats(env_fn(env_cfg), 500, 0)
+        mean, std = random_agent_obs_stats(env_cfg, 500, 0)
     for feat in feats:
         torch.manual_seed(0)
         agent = Agent(venv.observation_shape, venv.action_heads, FeatConfig(kind=Feat(feat)), mean, std)

@@ -47,15 +47,17 @@ def machine(device: str) -> dict:
 def table(rows: list[dict], lumps: bool = False) -> str:
     """The benchmark's table; `lumps` adds a first column with each row's env_lumps."""
     head = (
-        "| feat | precision | end-to-end SPS | ceiling SPS | ratio | env | policy | reward | optimisation "
+        "| feat | precision | backend | end-to-end SPS | ceiling SPS | ratio | env | policy | reward | optimisation "
         "| env-only SPS | of env-only | peak RSS MB |"
     )
-    lines = [("| lumps " if lumps else "") + head, "|" + "---|" * (12 + lumps)]
+    lines = [("| lumps " if lumps else "") + head, "|" + "---|" * (13 + lumps)]
     for r in rows:
         p = r["parts_s"]
         lines.append(
             (f"| {r['lumps']} " if lumps else "")
-            + f"| {r['feat']} | {r['precision']} | {r['e2e_sps']:.0f} | {r['ceiling_sps']:.0f} | {r['ratio']:.2f} | "
+            # rows recorded before env.backend all stepped the Python path
+            + f"| {r['feat']} | {r['precision']} | {r.get('backend', 'python')} | {r['e2e_sps']:.0f} | "
+            f"{r['ceiling_sps']:.0f} | {r['ratio']:.2f} | "
             f"{p['env']:.2f} s | {p['policy']:.2f} s | {p['reward']:.2f} s | {p['optimisation']:.2f} s | "
             f"{r['env_only_sps']:.0f} | {r['e2e_sps'] / r['env_only_sps']:.2f} | {r['peak_rss_mb']:.0f} |"
         )

@@ -44,6 +44,7 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--num-steps", type=int, default=128)
     parser.add_argument("--epochs", type=int, default=3)
     parser.add_argument("--threads", type=int, default=len(os.sched_getaffinity(0)))
+    parser.add_argument("--backend", default="auto", help="Atari's env.backend for the env-only rate")
     parser.add_argument("--quick", action="store_true", help="tiny settings, seconds: checks the harness")
     return parser.parse_args()
 
@@ -94,7 +95,7 @@ def matmul_rate(precision: str, rows: int = 2048, repeats: int = 20) -> float:
     return 2 * rows * 3136 * 512 * repeats / (time.perf_counter() - start)
 
 
-def env_only_sps(num_envs: int, num_steps: int, workers: int) -> float:
+def env_only_sps(num_envs: int, num_steps: int, workers: int, backend: str) -> float:
     """Agent steps per second of Breakout envs stepped alone with random actions, as the throughput benchmark
     (which times them after its rollouts: here one untimed rollout's worth of steps first)."""
     import numpy as np
@@ -103,7 +104,7 @@ def env_only_sps(num_envs: int, num_steps: int, workers: int) -> float:
     from curiosity.envs import make_vec_env
 
     actions = np.random.default_rng(1)
-    with make_vec_env(AtariConfig(game="Breakout"), list(range(num_envs)), workers) as venv:
+    with make_vec_env(AtariConfig(game="Breakout", backend=backend), list(range(num_envs)), workers) as venv:
         venv.reset()
         for _ in range(2):  # the second pass is the one timed
             start = time.perf_counter()
@@ -119,9 +120,9 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(args.threads)
-    env_sps = env_only_sps(args.num_envs, args.num_steps, args.threads)
+    env_sps = env_only_sps(args.num_envs, args.num_steps, args.threads, args.backend)
     print(f"Breakout, {args.num_envs} envs x {args.num_steps} steps, {args.epochs} epochs, {args.threads} threads; "
-          f"env-only {env_sps:.0f} agent steps/s\n")  # fmt: skip
+          f"env-only {env_sps:.0f} agent steps/s (env.backend={args.backend})\n")  # fmt: skip
     print("| feat | precision | policy MFLOP | reward MFLOP | optimisation MFLOP | per step MFLOP "
           "| matmul GFLOP/s | compute-bound SPS | bound SPS | bound of env-only |")  # fmt: skip
     print("|---|---|---|---|---|---|---|---|---|---|")

@@ -6,6 +6,7 @@
     python benchmarks/throughput.py --env mario --feats rf --num-envs 64   # Super Mario Bros 1-1 (or pong2p)
     python benchmarks/throughput.py --env maze --feats rf --num-envs 32 --num-steps 512 --epochs 8   # the 3-D maze
     python benchmarks/throughput.py --env juggling --feats rf,idf --num-envs 32 --epochs 6   # Juggling (or ant)
+    python benchmarks/throughput.py --feats rf --precision fp32 --backend vector,python   # Atari's two backends
     python benchmarks/throughput.py --quick                # seconds; what the test runs
 
 For each feat (each in a fresh process, so peak memory is its own), after one warm-up update:
@@ -54,11 +55,13 @@ def peak_rss_mb(pids: list[int]) -> float:
     return total / 1024
 
 
-def env_config(args):
+def env_config(args, backend: str = "auto"):
+    """The env's config; `backend` is Atari's env.backend (the other families have one way to step)."""
     from curiosity.config import AntConfig, AtariConfig, JugglingConfig, MarioConfig, MazeConfig, Pong2PConfig
 
-    configs = {"atari": lambda: AtariConfig(game=args.game), "mario": lambda: MarioConfig(level=args.level),
-               "pong2p": Pong2PConfig, "maze": MazeConfig, "juggling": JugglingConfig, "ant": AntConfig}  # fmt: skip
+    configs = {"atari": lambda: AtariConfig(game=args.game, backend=backend),
+               "mario": lambda: MarioConfig(level=args.level), "pong2p": Pong2PConfig, "maze": MazeConfig,
+               "juggling": JugglingConfig, "ant": AntConfig}  # fmt: skip
     if args.env not in configs:
         raise SystemExit(f"--env {args.env!r}: choose one of {', '.join(configs)}")
     return configs[args.env]()
@@ -91,17 +94,18 @@ def measure(args) -> dict:
     from curiosity.algo.reward import RewardNormalizer
     from curiosity.algo.rollout import RolloutCollector
     from curiosity.config import AgentConfig, Feat, FeatConfig
-    from curiosity.envs import env_fn, make_vec_env, random_agent_obs_stats
+    from curiosity.envs import make_vec_env, random_agent_obs_stats
+    from curiosity.envs.atari_vector import AtariVecEnv
 
     device = torch_setup(args)
-    env_cfg = env_config(args)
+    env_cfg = env_config(args, args.backend)
     cfg = AgentConfig(update_epochs=args.epochs, num_minibatches=args.minibatches)
     batch = args.num_envs * args.num_steps
     lumps = [make_vec_env(env_cfg, [int(s) for s in part], args.workers)
              for part in np.array_split(np.arange(args.num_envs), args.lumps)]  # fmt: skip
     venv = lumps[0]
     try:
-        mean, std = random_agent_obs_stats(env_fn(env_cfg), 500, 0)
+        mean, std = random_agent_obs_stats(env_cfg, 500, 0)
         agent = Agent(venv.observation_shape, venv.action_heads, FeatConfig(kind=Feat(args.feat)), mean, std,
                       bf16=args.precision == "bf16").to(device)  # fmt: skip
         optimizer = make_optimizer(agent, cfg.lr)
@@ -137,6 +141,7 @@ def measure(args) -> dict:
         "feat": args.feat, "precision": args.precision, "e2e_sps": e2e, "ceiling_sps": ceiling,
         "ratio": e2e / ceiling, "parts_s": parts, "peak_rss_mb": memory, "peak_gpu_mb": gpu_mb,
         "env_only_sps": batch / parts["env"], "lumps": args.lumps,
+        "backend": "vector" if isinstance(venv, AtariVecEnv) else "python",
     }  # fmt: skip
 
 
@@ -182,7 +187,10 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--minibatches", type=int, default=8)
     parser.add_argument("--updates", type=int, default=2, help="timed end-to-end updates after one warm-up")
     parser.add_argument("--threads", type=int, default=len(os.sched_getaffinity(0)))
-    parser.add_argument("--workers", type=int, default=len(os.sched_getaffinity(0)), help="env worker processes")
+    parser.add_argument("--workers", type=int, default=len(os.sched_getaffinity(0)),
+                        help="env worker processes (the vector env's threads)")  # fmt: skip
+    parser.add_argument("--backend", default="auto", help="Atari's env.backend: auto, vector or python; several "
+                        "(comma-separated) give a row each")  # fmt: skip
     parser.add_argument("--lumps", type=int, default=1, help="env lumps stepped in turn (env_lumps)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--tf32", action="store_true", help="allow TF32 on GPUs (tf32=true; off as in training)")
@@ -202,7 +210,7 @@ def main() -> None:
         args.num_envs, args.num_steps, args.minibatches, args.updates, args.epochs = 8, 16, 4, 1, 1
         args.feats, args.precision = args.feats if args.feats != "rf,idf,vae,pixels" else "rf", "fp32"
     if args.one:
-        args.feat, args.precision = args.one.split(",")
+        args.feat, args.precision, args.backend = args.one.split(",")
         print("RESULT " + json.dumps(measure(args)), flush=True)
         return
 
@@ -220,7 +228,8 @@ def main() -> None:
             f"{s['full_stacks_gb']:.2f} GB)."
         )
     if args.numerics:
-        for feat, r in numerics(env_config(args), args.feats.split(","), args.threads).items():
+        checked = env_config(args, args.backend.split(",")[0])
+        for feat, r in numerics(checked, args.feats.split(","), args.threads).items():
             rel = ", ".join(f"{k} {v:.2%}" for k, v in r["rel_diff"].items())
             corr = r["reward_corr"]
             extra.append(f"bf16 vs fp32, {feat}: mean relative difference {rel}; reward correlation {corr:.4f}")
@@ -236,16 +245,17 @@ def measure_each(args, lumps: bool = False) -> list[dict]:
     settings = ["--env", args.env, "--game", args.game, "--level", args.level, "--device", args.device]
     for name in ("num_envs", "num_steps", "epochs", "minibatches", "updates", "threads", "workers", "lumps"):
         settings += [f"--{name.replace('_', '-')}", str(getattr(args, name))]
-    for feat in args.feats.split(","):
-        for precision in args.precision.split(","):
-            tf32 = ["--tf32"] if args.tf32 else []
-            cmd = [sys.executable, __file__, *settings, *tf32, "--one", f"{feat},{precision}"]
-            out = subprocess.run(cmd, capture_output=True, text=True)
-            line = next((ln for ln in out.stdout.splitlines() if ln.startswith("RESULT ")), None)
-            if line is None:
-                raise SystemExit(f"{feat}/{precision} failed:\n{out.stderr[-3000:]}")
-            rows.append(json.loads(line[len("RESULT ") :]))
-            print(table(rows[-1:], lumps).splitlines()[-1], flush=True)  # each row as it comes: hours at paper settings
+    feats, precisions = args.feats.split(","), args.precision.split(",")
+    runs = [(f, p, b) for b in args.backend.split(",") for f in feats for p in precisions]
+    for feat, precision, backend in runs:
+        tf32 = ["--tf32"] if args.tf32 else []
+        cmd = [sys.executable, __file__, *settings, *tf32, "--one", f"{feat},{precision},{backend}"]
+        out = subprocess.run(cmd, capture_output=True, text=True)
+        line = next((ln for ln in out.stdout.splitlines() if ln.startswith("RESULT ")), None)
+        if line is None:
+            raise SystemExit(f"{feat}/{precision}/{backend} failed:\n{out.stderr[-3000:]}")
+        rows.append(json.loads(line[len("RESULT ") :]))
+        print(table(rows[-1:], lumps).splitlines()[-1], flush=True)  # each row as it comes: hours at paper settings
     return rows
 
 

@@ -59,6 +59,10 @@ class AtariConfig(EnvConfig):
     frame_skip: int = 4
     max_episode_steps: int = 4500
     sticky_actions: float = 0.0  # repeat_action_probability; the reference uses none
+    # What steps the envs: vector (ale-py's C++ pool, curiosity/envs/atari_vector.py), python (the
+    # reference's wrappers in worker processes) or auto: vector, except for a game whose run reads the
+    # RAM (Montezuma's rooms), which the pool does not expose.
+    backend: str = "auto"
 
 
 @dataclass
@@ -209,7 +213,9 @@ class Config:
     precision: Precision = Precision.fp32
     tf32: bool = False  # TF32 convolutions and matmuls on Ampere+ GPUs; off: true fp32, as the reference ran
     threads: int = 0  # torch threads; 0: every core this process may use
-    env_workers: int = -1  # processes stepping the envs; -1: one per core (at most num_envs); 0: in-process
+    # Processes stepping the envs (threads, on Atari's vector env); -1: one per core (at most num_envs);
+    # 0: in-process
+    env_workers: int = -1
     env_lumps: int = 1  # groups of envs stepped in turn, so inference overlaps emulation (reference nlumps)
     # Start from another run's weights: a run id, a checkpoint file (.pt), or <env key>:<value>, the
     # finished run with this run's config but that env value (env.level:1-1: pre-trained on level 1-1).

@@ -139,6 +139,13 @@ KEYED_SINCE_V1 = frozenset(
 )  # fmt: skip
 
 
+# A key added since whose default changes what runs train on: hashed unless it has the value that
+# gives the old behaviour. Every run before env.backend stepped the Python path, so
+# env.backend=python keeps their keys, and its default (auto: ale-py's vector env, other frames) keys
+# runs anew rather than resuming or skipping a run of the other frames.
+KEYED_UNLESS = {"env.backend": "python"}
+
+
 def _drop_new_defaults(data: dict, defaults: dict, prefix: str = "") -> dict:
     out = {}
     for key, value in data.items():
@@ -146,7 +153,7 @@ def _drop_new_defaults(data: dict, defaults: dict, prefix: str = "") -> dict:
         default = defaults.get(key) if isinstance(defaults, dict) else None
         if isinstance(value, dict):
             out[key] = _drop_new_defaults(value, default or {}, path + ".")
-        elif path in KEYED_SINCE_V1 or key not in defaults or value != default:
+        elif path in KEYED_SINCE_V1 or key not in defaults or value != KEYED_UNLESS.get(path, default):
             out[key] = value
     return out
 

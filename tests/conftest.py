@@ -23,6 +23,12 @@ from tests.zygote import Forked, Zygote, under_coverage
 ROOT = Path(__file__).resolve().parent.parent
 CONF = ROOT / "conf"
 
+# A shell starts a background job with SIGINT ignored, and every process the suite starts would inherit
+# that (Python keeps an ignored SIGINT ignored, as a run must): the Ctrl-C tests would then see runs
+# that cannot be interrupted. The suite's processes take Ctrl-C back, as a terminal's job has it.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
 # The whole suite's budget on 2 cores (docs/tests.md), and the inner loop's (`pytest -m "not slow"`).
 SUITE_BUDGET_S = 12 * 60
 FAST_BUDGET_S = 2 * 60

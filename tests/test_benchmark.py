@@ -30,7 +30,8 @@ def test_quick_benchmark_prints_a_table():
     assert "Breakout, 8 envs" in out.stdout
     row = next(line for line in out.stdout.splitlines() if line.startswith("| rf | fp32 |"))
     cells = [c.strip() for c in row.strip("|").split("|")]
-    e2e, ceiling, ratio = float(cells[2]), float(cells[3]), float(cells[4])
+    assert cells[2] == "vector"  # env.backend=auto on Breakout
+    e2e, ceiling, ratio = float(cells[3]), float(cells[4]), float(cells[5])
     assert e2e > 0 and ceiling > 0 and ratio == pytest.approx(e2e / ceiling, rel=0.05, abs=0.02)  # SPS are rounded
     assert re.search(r"Storage at 2048 envs x 128 steps: .* \(ratio 1\.0\d\d;", out.stdout)
 

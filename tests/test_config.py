@@ -185,10 +185,11 @@ def test_run_key_ignores_volatile_keys_only(compose_cfg):
 
 # Keys of runs made before the run-key rule froze its key set (v0.1). If one changes, every finished
 # run of an existing study would be trained again: register a new key's default instead (schema.py).
+# Those Atari runs stepped the Python path, which env.backend=python names now (schema.KEYED_UNLESS).
 PINNED_RUN_KEYS = {
-    ("scale=smoke",): "4cf1737292ec65f9",
+    ("scale=smoke", "env.backend=python"): "4cf1737292ec65f9",
     ("env=mario", "feat=idf"): "2457ef80ddd891c6",
-    ("agent=random", "env.game=Seaquest", "scale=laptop"): "0ed085dc731792da",
+    ("agent=random", "env.game=Seaquest", "scale=laptop", "env.backend=python"): "0ed085dc731792da",
     ("env=pong2p", "feat=vae", "precision=bf16"): "0ddd8621a2b7b5c3",
 }
 
@@ -198,6 +199,14 @@ def test_run_keys_of_earlier_runs_never_change(compose_cfg, overrides, key):
     assert run_key(validate(compose_cfg(list(overrides)))) == key
 
 
+def test_the_vector_env_keys_its_runs_anew_since_its_frames_differ(compose_cfg):
+    # Its frames are not the Python path's (docs/authors-code.md), so a run on it neither resumes
+    # nor skips a run of the other frames: auto and vector key apart from python, and from each other.
+    python = run_key(validate(compose_cfg(["scale=smoke", "env.backend=python"])))
+    keys = {run_key(validate(compose_cfg(["scale=smoke", *b]))) for b in ([], ["env.backend=vector"])}
+    assert python == PINNED_RUN_KEYS[("scale=smoke", "env.backend=python")] and python not in keys and len(keys) == 2
+
+
 def test_a_new_key_at_its_default_keeps_every_run_key(compose_cfg, monkeypatch):
     """An option added later (here: a new PPO knob) re-keys a run only when it is set to a non-default value."""
 
@@ -205,16 +214,17 @@ def test_a_new_key_at_its_default_keeps_every_run_key(compose_cfg, monkeypatch):
     class NewerAgentConfig(AgentConfig):
         target_kl: float = 0.0  # an option a later version might add
 
-    cfg = validate(compose_cfg(["scale=smoke"]))
+    pinned = ("scale=smoke", "env.backend=python")
+    cfg = validate(compose_cfg(list(pinned)))
     newer = dataclasses.replace(cfg, agent=NewerAgentConfig(**dataclasses.asdict(cfg.agent)))
-    assert run_key(newer) == PINNED_RUN_KEYS[("scale=smoke",)]
+    assert run_key(newer) == PINNED_RUN_KEYS[pinned]
     changed = dataclasses.replace(newer, agent=dataclasses.replace(newer.agent, target_kl=0.02))
     assert run_key(changed) != run_key(newer)
     # A key of the frozen set is hashed even at its default, as before the rule, for old runs: the
     # default seed is in the pinned key, and out of the frozen set the same config would key otherwise.
     assert cfg.seed == 0 and "seed" in schema.KEYED_SINCE_V1
     monkeypatch.setattr(schema, "KEYED_SINCE_V1", schema.KEYED_SINCE_V1 - {"seed"})
-    assert run_key(cfg) != PINNED_RUN_KEYS[("scale=smoke",)]
+    assert run_key(cfg) != PINNED_RUN_KEYS[pinned]
 
 
 def test_cli_reports_config_errors_cleanly(tmp_path, empty_store):

@@ -8,7 +8,7 @@ from curiosity.algo.actions import ActionHeads
 from curiosity.algo.networks import ObsNormalizer
 from curiosity.algo.ppo import explained_variance, gae, normalize_advantages, ppo_losses
 from curiosity.algo.reward import RewardForwardFilter, RewardNormalizer, RunningMeanStd, mix_rewards
-from curiosity.envs import random_agent_obs_stats
+from curiosity.envs import VecEnv, obs_stats
 from curiosity.envs.wrappers import FrameStack, ProcessFrame84
 from tests.fake_env import CountingEnv
 
@@ -169,7 +169,8 @@ def test_random_agent_obs_stats_is_mean_and_mean_of_per_pixel_std():
     def make():
         return FrameStack(ProcessFrame84(CountingEnv(episode_frames=7)))
 
-    mean, std = random_agent_obs_stats(make, steps=20, seed=0)
+    with VecEnv(make, [0], 0) as one:
+        mean, std = obs_stats(one, steps=20, seed=0)
     # Replay the same protocol: reset obs + 20 steps, reset on episode end.
     env = make()
     obs = [env.reset(seed=0)[0]]

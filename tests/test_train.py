@@ -232,25 +232,27 @@ def test_single_run_ignores_a_parent_left_over_from_an_earlier_sweep(cli_run):
 
 # Two smoke updates of Breakout, seed 0, one thread, in-process envs: the numbers this code gave when
 # it was pinned (and gave before the trainer and data-contract refactors). A change that moves them
-# changes results: if that is intended, say so in the commit and re-pin.
+# changes results: if that is intended, say so in the commit and re-pin. Re-pinned when Atari moved to
+# ale-py's vector env (its frames differ, docs/authors-code.md); env.backend=python still gives the
+# earlier pins (idf int/reward_mean 0.393344521522522, 0.11506715416908264) within 5e-6.
 PINNED = {
     "idf": {
-        "int/reward_mean": [0.393344521522522, 0.11506715416908264],
-        "loss/total": [1.5561492691437404, 1.41072379052639],
-        "loss/aux": [1.17098930478096, 1.2657738824685414],
-        "loss/dynamics": [0.17598474926004806, 0.09452723587552707],
-        "ppo/approx_kl": [0.009678506903583609, 0.012571105953611958],
-        "ppo/adv_mean": [1.3944672346115112, 0.44857022166252136],
-        "feat/variance": [0.05355800266821799, 0.04408872341065363],
+        "int/reward_mean": [0.4762571454048157, 0.105354443192482],
+        "loss/total": [1.6141304820775986, 1.4037155133361618],
+        "loss/aux": [1.238029733300209, 1.2867839261889458],
+        "loss/dynamics": [0.18652333753804365, 0.08502631091202299],
+        "ppo/approx_kl": [0.010491490655113012, 0.01155252190073952],
+        "ppo/adv_mean": [1.501719355583191, 0.5847063064575195],
+        "feat/variance": [0.04776985964016652, 0.0378737832937252],
     },
     "rf": {
-        "int/reward_mean": [0.47000718116760254, 0.12837602198123932],
-        "loss/total": [0.44500559692581493, 0.13449316223462424],
+        "int/reward_mean": [0.6209968328475952, 0.13840921223163605],
+        "loss/total": [0.4889196455478668, 0.13473556594302258],
         "loss/aux": [0.0, 0.0],
-        "loss/dynamics": [0.20164959381024042, 0.0991671356993417],
-        "ppo/approx_kl": [0.011742689360593195, 0.007178238642761496],
-        "ppo/adv_mean": [1.468202829360962, 0.31763675808906555],
-        "feat/variance": [0.061745338008045374, 0.050992388793799796],
+        "loss/dynamics": [0.2314142050842444, 0.10434796226521333],
+        "ppo/approx_kl": [0.011204710463061929, 0.006966068937496554],
+        "ppo/adv_mean": [1.5204230546951294, 0.36738747358322144],
+        "feat/variance": [0.05835781064862357, 0.04740817640220525],
     },
 }
 

@@ -55,30 +55,36 @@ def env_fn(cfg: EnvConfig, render_mode: str | None = None):
     return functools.partial(family(cfg).make_env, cfg, render_mode=render_mode)
 
 
-def make_vec_env(cfg: EnvConfig, seeds: list[int], num_workers: int) -> VecEnv:
-    return VecEnv(env_fn(cfg), seeds, num_workers)
+def make_vec_env(cfg: EnvConfig, seeds: list[int], num_workers: int):
+    """The batch of envs a run steps: a family's own vector env where it has one and the config picks
+    it (Atari's `env.backend`, with `num_workers` threads), else VecEnv's worker processes."""
+    own = getattr(family(cfg), "vector_env", None)
+    return (own and own(cfg, seeds, num_workers)) or VecEnv(env_fn(cfg), seeds, num_workers)
 
 
-def random_agent_obs_stats(make_env, steps: int, seed: int) -> tuple[np.ndarray, float]:
+def random_agent_obs_stats(cfg: EnvConfig, steps: int, seed: int) -> tuple[np.ndarray, float]:
     """Observation mean (per pixel and stack slot) and std (one scalar) of a uniform-random agent.
 
-    As the reference's `random_agent_ob_mean_std`: one env, `steps` random actions plus the reset
+    As the reference's `random_agent_ob_mean_std`: one env (stepped by the run's own backend, so the
+    statistics are of the frames it will train on), `steps` random actions plus the reset
     observation, resetting on episode end; std is the per-pixel std averaged over all pixels.
     """
-    env = make_env()
+    with make_vec_env(cfg, [seed], 0) as env:
+        return obs_stats(env, steps, seed)
+
+
+def obs_stats(env, steps: int, seed: int) -> tuple[np.ndarray, float]:
+    """random_agent_obs_stats over a batch of one env (VecEnv's contract: it resets itself on episode end)."""
     rng = np.random.default_rng(seed)
-    obs, _ = env.reset(seed=seed)
+    obs = env.reset()[0]
     total = np.zeros(obs.shape, np.float64)
     total_sq = np.zeros(obs.shape, np.float64)
     for i in range(steps + 1):
         if i:
-            obs, _, terminated, truncated, _ = env.step(int(rng.integers(env.action_space.n)))
-            if terminated or truncated:
-                obs, _ = env.reset()
+            obs = env.step(np.array([rng.integers(env.num_actions)]))[0][0]
         x = obs.astype(np.float64)
         total += x
         total_sq += x * x
-    env.close()
     n = steps + 1
     mean = total / n
     std = np.sqrt(np.maximum(total_sq / n - mean * mean, 0.0))

@@ -41,6 +41,31 @@ def validate(cfg: AtariConfig) -> None:
         )
     if not 0.0 <= cfg.sticky_actions < 1.0:
         raise ConfigError(f"env.sticky_actions={cfg.sticky_actions} must be in [0, 1)")
+    if cfg.backend not in BACKENDS:
+        raise ConfigError(f"env.backend={cfg.backend!r}; valid: {', '.join(BACKENDS)}")
+    if cfg.backend == "vector" and cfg.game in READS_RAM:
+        raise ConfigError(f"env.backend=vector cannot count {cfg.game}'s rooms (ale-py's vector env gives no RAM); "
+                          "use env.backend=auto or env.backend=python")  # fmt: skip
+
+
+BACKENDS = ("auto", "vector", "python")
+READS_RAM = ("MontezumaRevenge",)  # games whose episodes report what only the RAM tells (MontezumaRooms)
+
+
+def backend(cfg: AtariConfig) -> str:
+    """The backend that steps this run's envs: `env.backend`, with auto resolved."""
+    if cfg.backend == "auto":
+        return "python" if cfg.game in READS_RAM else "vector"
+    return cfg.backend
+
+
+def vector_env(cfg: AtariConfig, seeds: list[int], threads: int):
+    """ale-py's vector env where this run's backend is it; None where the envs are Python's."""
+    if backend(cfg) != "vector":
+        return None
+    from curiosity.envs.atari_vector import AtariVecEnv
+
+    return AtariVecEnv(cfg, seeds, threads)
 
 
 def label(cfg: AtariConfig) -> str:
@@ -102,6 +127,6 @@ def make_env(cfg: AtariConfig, render_mode: str | None = None) -> gym.Env:
     env = ProcessFrame84(env, crop=False)
     env = FrameStack(env)
     env = ExtraTimeLimit(env, cfg.max_episode_steps)
-    if cfg.game == "MontezumaRevenge":
+    if cfg.game in READS_RAM:
         env = MontezumaRooms(env)
     return env

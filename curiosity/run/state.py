@@ -18,7 +18,7 @@ from curiosity.algo.agent import Agent, RandomAgent
 from curiosity.algo.ppo import make_optimizer
 from curiosity.algo.reward import RewardNormalizer
 from curiosity.config import Config, ConfigError, PolicyKind, Precision
-from curiosity.envs import env_fn, random_agent_obs_stats
+from curiosity.envs import random_agent_obs_stats
 from curiosity.run.episodes import EpisodeStats
 
 CHECKPOINT_VERSION = 1
@@ -121,7 +121,7 @@ def build_state(
         return TrainingState(RandomAgent(heads), None, None, rng)
     ob_mean, ob_std = np.zeros(obs_shape, np.float32), 1.0
     if obs_stats and init is None:
-        ob_mean, ob_std = random_agent_obs_stats(env_fn(cfg.env), cfg.scale.obs_norm_steps, cfg.seed)
+        ob_mean, ob_std = random_agent_obs_stats(cfg.env, cfg.scale.obs_norm_steps, cfg.seed)
         if not (np.isfinite(ob_std) and ob_std > 0):
             raise ConfigError(
                 f"the random agent's observations over scale.obs_norm_steps={cfg.scale.obs_norm_steps} steps have "
