@@ -5,7 +5,7 @@ lengths in agent steps) and the reference's settings as the Python path (curiosi
 has them: no sticky actions, the minimal action set, no-ops on reset, repeat 4 with a max over the
 last two raw frames, 84x84 gray without crop, a stack of 4, the 4 500-step cap (+1), no life-loss
 episodes, no fire reset, unclipped scores. What ale-py does its own way is listed in
-docs/authors-code.md (Deviations): its frames are gray before the max and resized with OpenCV's
+docs/authors-code.md (§10, deviation 17): its frames are gray before the max and resized with OpenCV's
 INTER_AREA (the reference: a max of RGB frames, float luma, Pillow bilinear), and it draws 0-30
 no-ops where the reference draws 1-30. Its stacks start with black frames, which this adapter
 replaces with the episode's first frame, as the reference's stack starts. Its pool gives no access
