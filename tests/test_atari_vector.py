@@ -43,6 +43,7 @@ def play(game: str, steps: int, seeds=(3, 7), **env):
     return seen
 
 
+@pytest.mark.slow  # seconds: the inner loop reaches the module through the pinned curves
 def test_the_same_game_in_frames_within_the_stated_bound():
     # No no-ops: the only randomness on either path is then the actions, so the two play one game.
     seen = play("Breakout", 400, noop_max=0)
@@ -57,6 +58,7 @@ def test_the_same_game_in_frames_within_the_stated_bound():
     assert diff.mean() > 0  # the frames do differ: what docs/authors-code.md says is measured here
 
 
+@pytest.mark.slow
 def test_an_episode_end_gives_its_return_and_the_next_episodes_first_frame_repeated():
     # Cut at 20 agent steps: the 21st step ends every episode (the reference's ExtraTimeLimit, max + 1),
     # and returns the reset observation with that step's reward, as VecEnv does.

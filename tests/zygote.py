@@ -43,8 +43,9 @@ RUN_PY = str(ROOT / "run.py")
 # OpenGL threads, which a fork does not carry.
 PRELOAD = ("hydra", "torch._dynamo", "curiosity.study.sweep", "curiosity.run.trainer", "curiosity.study.validation",
            "mlflow.store.tracking.sqlalchemy_store", "mlflow.store.tracking.rest_store",
-           "hydra_plugins.hydra_joblib_launcher.joblib_launcher", "curiosity.envs.atari", "curiosity.envs.mario",
-           "curiosity.envs.pong2p", "curiosity.envs.gym_env", "curiosity.envs.vector")  # fmt: skip
+           "hydra_plugins.hydra_joblib_launcher.joblib_launcher", "curiosity.envs.atari",
+           "curiosity.envs.atari_vector", "curiosity.envs.mario", "curiosity.envs.pong2p", "curiosity.envs.gym_env",
+           "curiosity.envs.vector")  # fmt: skip
 
 
 def preload():
@@ -153,11 +154,12 @@ if __name__ == "__main__":
 # What the zygote's children may see differ from the zygote's own environment: what is read when used
 # (MLflow's variables: the store, the HTTP retries; Hydra's traceback switch; the sweep's parent run, which
 # an in-process sweep of an earlier test leaves set), what only modules the zygote does not load read at
-# import (pygame's and SDL's, set by PettingZoo in an earlier test's process), what torch sets once it
+# import (pygame's and SDL's, set by PettingZoo in an earlier test's process; pyglet's, set when the
+# maze's renderer loaded in one), what torch sets once it
 # compiles (inductor's cache folder, read when compiling, which no run does), and pytest's name of the
 # test running now.
 READ_WHEN_USED = ("MLFLOW_", "_MLFLOW_", "HYDRA_FULL_ERROR", "CURIOSITY_PARENT_RUN_ID", "PYGAME_", "SDL_",
-                  "TORCHINDUCTOR_CACHE_DIR", "PYTEST_CURRENT_TEST")  # fmt: skip
+                  "PYGLET_", "TORCHINDUCTOR_CACHE_DIR", "PYTEST_CURRENT_TEST")  # fmt: skip
 
 
 def under_coverage() -> bool:
