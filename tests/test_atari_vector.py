@@ -84,5 +84,7 @@ def test_auto_steps_the_vector_env_except_where_the_room_counter_reads_the_ram()
         assert isinstance(python, VecEnv)
     with pytest.raises(ConfigError, match=r"env.backend='cuda'; valid: auto, vector, python"):
         validate_env(AtariConfig(backend="cuda"))
+    with pytest.raises(ConfigError, match=r"env.backend='cuda'"):  # and never steps the Python path instead
+        make_vec_env(AtariConfig(backend="cuda"), [0], 0)
     with pytest.raises(ConfigError, match=r"cannot count MontezumaRevenge's rooms .* env.backend=auto"):
         validate_env(AtariConfig(game="MontezumaRevenge", backend="vector"))

@@ -54,6 +54,8 @@ READS_RAM = ("MontezumaRevenge",)  # games whose episodes report what only the R
 
 def backend(cfg: AtariConfig) -> str:
     """The backend that steps this run's envs: `env.backend`, with auto resolved."""
+    if cfg.backend not in BACKENDS:  # never a silent fall-back to the Python path
+        raise ConfigError(f"env.backend={cfg.backend!r}; valid: {', '.join(BACKENDS)}")
     if cfg.backend == "auto":
         return "python" if cfg.game in READS_RAM else "vector"
     return cfg.backend
