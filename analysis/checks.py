@@ -68,15 +68,22 @@ def expected_cells(parent: Run) -> list[dict[str, str]]:
     return [dict(zip(axes, combo, strict=True)) for combo in itertools.product(*axes.values())]
 
 
-def _same(param: str | None, value: str) -> bool:
-    if param == value:
-        return True
-    if param is None:
-        return False
+def _comparable(value: str | None):
+    """A value as a cell compares it: numbers as floats, text case-folded; None for no value."""
+    if value is None or value != value:  # a run without the param (None, or NaN in a frame) fills no cell
+        return None
+    value = str(value)
     try:
-        return float(param) == float(value)
+        number = float(value)
     except ValueError:
-        return param.lower() == value.lower()
+        return value.lower()
+    return number if number == number else value.lower()  # NaN is not equal to itself; "nan" is
+
+
+def _same(param: str | None, value: str) -> bool:
+    """The same value: as text, case-folded, or as numbers (1 and 1.0); a missing param is no value."""
+    mine = _comparable(param)
+    return mine is not None and mine == _comparable(value)
 
 
 def matches(row: dict, cell: dict[str, str]) -> bool:
@@ -89,18 +96,6 @@ def matches(row: dict, cell: dict[str, str]) -> bool:
 def _sweeps_of(row: dict) -> tuple[str, ...]:
     """The parent runs a run counts for: its own, and each sweep that found it already finished."""
     return (row["parent_run_id"], *row["shared_with"].split())
-
-
-def _comparable(value: str | None):
-    """A value as `_same` compares it: equal keys for values it calls the same."""
-    if value is None or value != value:  # a run without the param (None, or NaN in a frame) fills no cell
-        return None
-    value = str(value)
-    try:
-        number = float(value)
-    except ValueError:
-        return value.lower()
-    return number if number == number else value.lower()  # NaN is not equal to itself; "nan" is
 
 
 ANY = object()  # the feat of a random agent's run: it fills every feat's cell

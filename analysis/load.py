@@ -65,7 +65,7 @@ class Study:
     uri: str = ""
     # Built once, on first use: a Study is not changed after load_study makes it.
     _by_run: dict = field(default_factory=dict, repr=False)
-    _cells: dict = field(default_factory=dict, repr=False)
+    _cells: dict | None = field(default=None, repr=False)
     _of_metric: dict = field(default_factory=dict, repr=False)
 
     def finished(self) -> pd.DataFrame:
@@ -74,10 +74,8 @@ class Study:
     def cell(self, env: str, method: str) -> list[str]:
         """The finished runs of one game and method, in the study's order: the tables and figures look
         each of a big study's cells up here, instead of filtering the runs by two string columns."""
-        if not self._cells:
-            finished = self.finished()
-            self._cells.update(finished.groupby(["env", "method"], sort=False).run_id.agg(list).to_dict())
-            self._cells[None] = []  # built, even for a study without finished runs
+        if self._cells is None:
+            self._cells = self.finished().groupby(["env", "method"], sort=False).run_id.agg(list).to_dict()
         return self._cells.get((env, method), [])
 
     def of_metric(self, metric: str) -> pd.DataFrame:

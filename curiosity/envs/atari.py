@@ -41,8 +41,7 @@ def validate(cfg: AtariConfig) -> None:
         )
     if not 0.0 <= cfg.sticky_actions < 1.0:
         raise ConfigError(f"env.sticky_actions={cfg.sticky_actions} must be in [0, 1)")
-    if cfg.backend not in BACKENDS:
-        raise ConfigError(f"env.backend={cfg.backend!r}; valid: {', '.join(BACKENDS)}")
+    backend(cfg)  # refuses an unknown one
     if cfg.backend == "vector" and cfg.game in READS_RAM:
         raise ConfigError(f"env.backend=vector cannot count {cfg.game}'s rooms (ale-py's vector env gives no RAM); "
                           "use env.backend=auto or env.backend=python")  # fmt: skip
