@@ -7,6 +7,7 @@ sweep's parent run (artifacts under analysis/) so they show in the MLflow dashbo
 from __future__ import annotations
 
 import argparse
+import gc
 import logging
 from pathlib import Path
 
@@ -76,4 +77,10 @@ def status(targets: list[str], uri: str | None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    # What MLflow, pandas and Matplotlib load (some 160k objects) lives as long as the process: out of
+    # the collector's full passes while it runs, and out of those at its exit, when the interpreter
+    # clears one module after another (docs/performance.md has what it saves).
+    gc.freeze()
+    code = main()
+    gc.freeze()
+    raise SystemExit(code)

@@ -90,12 +90,23 @@ def display_name(study: Study) -> str:
     return " + ".join("sweep" if part == "config" else part for part in parts)
 
 
+class _InView(MaxNLocator):
+    """MaxNLocator's ticks less those outside the axis' view. Matplotlib makes a tick object (two
+    lines, two labels) for every location its locator gives and draws only those in view: on these
+    panels a third of them, and making them is most of what a 54-panel figure costs."""
+
+    def __call__(self):
+        low, high = sorted(self.axis.get_view_interval())
+        slack = 1e-9 * (high - low)  # wider than the closeness Matplotlib's own in-view test allows
+        return [x for x in super().__call__() if low - slack <= x <= high + slack]
+
+
 def _axes_style(ax, x: str, metric: str) -> None:
     ax.set_xlabel(XLABELS.get(x, x), fontsize=8)
     ax.set_ylabel(LABELS.get(metric, metric), fontsize=8)
     ax.tick_params(labelsize=7)
-    ax.xaxis.set_major_locator(MaxNLocator(nbins=4))  # a few short labels: they never overlap
-    ax.yaxis.set_major_locator(MaxNLocator(nbins=5))
+    ax.xaxis.set_major_locator(_InView(nbins=4))  # a few short labels: they never overlap
+    ax.yaxis.set_major_locator(_InView(nbins=5))
 
 
 def _plot_mean(ax, grid: np.ndarray, mean: np.ndarray, se: np.ndarray, n: np.ndarray, label: str, style: dict):
@@ -166,17 +177,22 @@ def panels(study: Study, metric: str = RETURN, methods: list[str] | None = None,
     )
     title = textwrap.wrap(f"{display_name(study)}: {LABELS.get(metric, metric)} (mean ± s.e. over seeds)",
                           width=int(38 * cols))  # fmt: skip
-    fig.suptitle("\n".join(title), fontsize=11)  # never wider than the figure
-    _margins(fig, title_lines=len(title), legend_rows=math.ceil(len(by_label) / 4))
+    _layout(fig, title, legend_rows=math.ceil(len(by_label) / 4))  # never wider than the figure
     return fig
 
 
-def _margins(fig, title_lines: int, legend_rows: int) -> None:
-    """Room for the title above, the legend below and each panel's title and labels, in inches, as
-    tight_layout would leave it, without its measuring pass (seconds on a figure of 54 panels)."""
+TITLE_GAP = 0.1  # inches above the figure's title
+
+
+def _layout(fig, title: list[str], legend_rows: int) -> None:
+    """The title at the top, the legend at the bottom, and room between for each panel's title and
+    labels, in inches, as tight_layout would leave it, without its measuring pass (seconds on a figure
+    of 54 panels). The title is placed in inches too: Matplotlib's default (2 % of the height below the
+    top) sinks it into the first row's panel titles on a figure of 9 rows."""
     width, height = fig.get_size_inches()
+    fig.suptitle("\n".join(title), fontsize=11, y=1 - TITLE_GAP / height)
     rows, cols = fig.axes[0].get_subplotspec().get_gridspec().get_geometry()
-    top, bottom = 0.45 + 0.25 * title_lines, 0.5 + 0.22 * legend_rows  # the panel's title and the suptitle
+    top, bottom = TITLE_GAP + 0.25 * len(title) + 0.4, 0.5 + 0.22 * legend_rows  # the title, then a panel's title
     panel_w = (width - 0.55 - 0.15 - 0.6 * (cols - 1)) / cols
     panel_h = (height - top - bottom - 0.8 * (rows - 1)) / rows
     fig.subplots_adjust(left=0.55 / width, right=1 - 0.15 / width, top=1 - top / height, bottom=bottom / height,

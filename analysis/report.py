@@ -77,12 +77,13 @@ def _drawing(study: Study, out: Path, pdf: bool) -> Iterator[Callable[[], list[b
     """Draws and saves every figure the study calls for; yields the wait for which were drawn. With
     cores to spare, in forked processes that start at once (each inherits the study: nothing is
     pickled), since a 54-panel figure takes seconds to draw and as many to save, and the tables are
-    computed meanwhile."""
+    computed meanwhile. Four processes even on two cores: the three 54-panel figures then share the
+    cores, where two processes would leave one of them to be drawn after the others."""
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     if cores < 2 or "fork" not in multiprocessing.get_all_start_methods():
         yield lambda: [_draw(study, out, pdf, i) for i in range(len(FIGURES))]
         return
-    with multiprocessing.get_context("fork").Pool(min(cores, 4), _adopt, (study, out, pdf)) as pool:
+    with multiprocessing.get_context("fork").Pool(4, _adopt, (study, out, pdf)) as pool:
         yield pool.map_async(_draw_in_worker, range(len(FIGURES)), chunksize=1).get
 
 

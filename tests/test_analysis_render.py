@@ -117,6 +117,22 @@ def test_legends_count_the_runs_drawn_and_each_setting_keeps_one_style_on_every_
                       "rf (2 games, 6 runs)"]  # fmt: skip
 
 
+@pytest.mark.parametrize("games", [1, 4, 54])
+def test_the_title_of_a_figure_of_any_size_clears_its_panels_titles(client, store, games):
+    # Matplotlib's default title height is a share of the figure's: on 5 rows of panels and more it sank
+    # into the first row's titles.
+    parent = sweep_parent(client, params={"env.game": ",".join(f"G{i}" for i in range(games))}, overrides="feat=rf")
+    for i in range(games):
+        public_run(client, parent, f"G{i}", 0, [1.0, 2.0, 3.0], run_key=f"{i}-rf")
+    fig = figures.panels(load_study(parent.info.run_id, store))
+    fig.canvas.draw()  # where Matplotlib places each title
+    renderer = fig.canvas.get_renderer()
+    title = fig._suptitle.get_window_extent(renderer)
+    assert fig.bbox.contains(title.x0, title.y0) and fig.bbox.contains(title.x1, title.y1)
+    panels = [ax.title.get_window_extent(renderer) for ax in fig.axes if ax.get_visible()]
+    assert len(panels) == games and not [p for p in panels if p.overlaps(title)]
+
+
 def digest(path: Path) -> str | None:
     return hashlib.sha256(path.read_bytes()).hexdigest() if path.exists() else None
 
