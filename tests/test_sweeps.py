@@ -116,63 +116,28 @@ def test_sweep_file_dry_run(tmp_path, store):
 
 
 SWEEP = ["-m", "scale=smoke", "env.game=Pong,Breakout", "feat=rf,idf", "progress=false"]
-PARALLEL = [*SWEEP, "hydra.launcher.n_jobs=2"]  # two writers at once, however many cores this worker has
 
 
 @pytest.mark.slow
-def test_parallel_sweep_then_rerun_creates_nothing(tmp_path, empty_store):
-    start = time.time()
-    out = cli(PARALLEL, cwd=tmp_path)
-    elapsed = time.time() - start
-    assert out.returncode == 0, out.stderr[-3000:]
-    text = out.stdout + out.stderr
-    assert "database is locked" not in text and "OperationalError" not in text
-    assert "sweep: 4 jobs: 4 finished" in out.stdout
-    client, [parent], children = runs_of(empty_store)
-    assert len(children) == 4 and all(r.info.status == "FINISHED" for r in children)
-    assert {r.data.tags["mlflow.parentRunId"] for r in children} == {parent.info.run_id}
-    assert {(r.data.tags["env"], r.data.tags["feat"]) for r in children} == set(
-        itertools.product(["Pong", "Breakout"], ["rf", "idf"])
-    )
-    assert parent.info.status == "FINISHED" and parent.data.tags["sweep"] == children[0].data.tags["sweep"]
-    # The dashboard: a model-training experiment (not MLflow 3's GenAI default), the sweep described.
-    experiment = client.get_experiment(parent.info.experiment_id)
-    assert experiment.tags["mlflow.experimentKind"] == "custom_model_development"
-    note = parent.data.tags["mlflow.note.content"]
-    assert "python run.py -m scale=smoke env.game=Pong,Breakout feat=rf,idf progress=false" in note
-    assert "**env.game**: Pong, Breakout" in note and "4 jobs" in note
-    print(f"4-job parallel sweep: {elapsed:.1f} s")
-
-    again = cli([*SWEEP, "hydra/launcher=basic"], cwd=tmp_path)  # another launcher: still the same sweep
-    assert again.returncode == 0, again.stderr[-3000:]
-    assert "sweep: 4 jobs: 4 already finished" in again.stdout
-    _, parents, children_after = runs_of(empty_store)
-    assert len(parents) == 1 and len(children_after) == 4
-
-    # The grid with a second seed, previewed: each feat's two finished runs (Pong, Breakout) price its new ones.
-    preview = cli([*SWEEP, "seed=0,1", "dry_run=true", "hydra/launcher=basic"], cwd=tmp_path)
-    assert preview.returncode == 0, preview.stderr[-3000:]
-    assert "estimate: 8 jobs, 4 finished, 4 to train: " in preview.stdout
-    cores = children[0].data.tags["cores"]
-    priced = f"from 2 finished runs of these settings in the store (cpu, {cores} core"
-    assert preview.stdout.count("  2 runs at ") == 2 and preview.stdout.count(priced) == 2, preview.stdout
-
-
-@pytest.mark.slow
-def test_killed_sweep_rerun_finishes_only_the_rest_and_its_status_says_where_it_stood(tmp_path, store, capsys):
-    sweep = [*SWEEP, *PLUMBING, "scale.total_steps=768", "checkpoint_minutes=0", "hydra.launcher.n_jobs=2"]
-    prepare_experiment(store, "curiosity")  # so that this test's polling client never races the migrations
+def test_a_parallel_sweep_into_a_new_store_killed_midway_reruns_only_the_rest_then_nothing(
+    tmp_path, empty_store, capsys
+):
+    # Two writers at once into a SQLite file that does not exist yet (MLflow's race on a new file), a
+    # kill -9 of the launcher and its joblib workers once a job has finished, the status of what it left,
+    # the re-run that trains only the rest, one that trains nothing, and a preview of a second seed.
+    grid = [*SWEEP, *PLUMBING, "scale.total_steps=768", "checkpoint_minutes=0"]
+    sweep = [*grid, "hydra.launcher.n_jobs=2"]  # two writers at once, however many cores this worker has
     proc = cli(sweep, cwd=tmp_path, background=True)
-    client = MlflowClient(store)
-    deadline = time.time() + 300
-    while time.time() < deadline and proc.poll() is None:
-        _, _, children = runs_of(store)
-        if any(r.info.status == "FINISHED" for r in children) and len(children) < 4:
-            break
-        time.sleep(0.5)
+
+    def jobs():  # read from the job folders: a client of this test's would be a third writer of the new file
+        return list(tmp_path.glob("multirun/*/*/*/.hydra")), list(tmp_path.glob("multirun/*/*/*/outcome.json"))
+
+    wait_for(lambda: proc.poll() is not None or jobs()[1], 300, "a job to finish")
+    started, _ = jobs()
     os.killpg(proc.pid, signal.SIGKILL)  # the launcher and its joblib workers (smoke envs step in-process)
     proc.wait(timeout=30)
-    _, [parent], children = runs_of(store)
+    assert len(started) < 4, "every job had started: nothing left for the re-run to start"
+    _, [parent], children = runs_of(empty_store)
     done_before = {r.info.run_id for r in children if r.info.status == "FINISHED"}
     assert 1 <= len(done_before) < 4, [r.info.status for r in children]
     killed = [r for r in children if r.info.status == "RUNNING"]  # their trainers died with the launcher
@@ -184,15 +149,41 @@ def test_killed_sweep_rerun_finishes_only_the_rest_and_its_status_says_where_it_
 
     out = cli(sweep, cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-3000:]
-    _, parents, children = runs_of(store)
-    assert len(parents) == 1 and len(children) == 4
-    assert all(r.info.status == "FINISHED" for r in children)
-    for run in children:
-        steps = [m.step for m in client.get_metric_history(run.info.run_id, "perf/sps")]
-        assert sorted(steps) == [128 * k for k in range(1, 7)]
+    logs = "".join(p.read_text() for p in tmp_path.glob("multirun/*/*/*/run.log")) + out.stdout + out.stderr
+    assert "database is locked" not in logs and "OperationalError" not in logs
     summary = next(line for line in out.stdout.splitlines() if line.startswith("sweep: 4 jobs"))
     assert f"{len(done_before)} already finished" in summary
+    client, [parent], children = runs_of(empty_store)
+    assert len(children) == 4 and all(r.info.status == "FINISHED" for r in children)
+    assert {r.data.tags["mlflow.parentRunId"] for r in children} == {parent.info.run_id}
+    assert {(r.data.tags["env"], r.data.tags["feat"]) for r in children} == set(
+        itertools.product(["Pong", "Breakout"], ["rf", "idf"])
+    )
+    assert parent.info.status == "FINISHED" and parent.data.tags["sweep"] == children[0].data.tags["sweep"]
+    for run in children:  # each update once: the resumed runs did not repeat theirs
+        steps = [m.step for m in client.get_metric_history(run.info.run_id, "perf/sps")]
+        assert sorted(steps) == [128 * k for k in range(1, 7)]
     assert sweep_status(parent.data.tags["sweep"], capsys)["finished"] == 4
+    # The dashboard: a model-training experiment (not MLflow 3's GenAI default), the sweep described.
+    experiment = client.get_experiment(parent.info.experiment_id)
+    assert experiment.tags["mlflow.experimentKind"] == "custom_model_development"
+    note = parent.data.tags["mlflow.note.content"]
+    assert "python run.py -m scale=smoke env.game=Pong,Breakout feat=rf,idf progress=false" in note
+    assert "**env.game**: Pong, Breakout" in note and "4 jobs" in note
+
+    again = cli([*grid, "hydra/launcher=basic"], cwd=tmp_path)  # another launcher: still the same sweep
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert "sweep: 4 jobs: 4 already finished" in again.stdout
+    _, parents, children_after = runs_of(empty_store)
+    assert len(parents) == 1 and len(children_after) == 4
+
+    # The grid with a second seed, previewed: each feat's two finished runs (Pong, Breakout) price its new ones.
+    preview = cli([*grid, "seed=0,1", "dry_run=true", "hydra/launcher=basic"], cwd=tmp_path)
+    assert preview.returncode == 0, preview.stderr[-3000:]
+    assert "estimate: 8 jobs, 4 finished, 4 to train: " in preview.stdout
+    cores = children[0].data.tags["cores"]
+    priced = f"from 2 finished runs of these settings in the store (cpu, {cores} core"
+    assert preview.stdout.count("  2 runs at ") == 2 and preview.stdout.count(priced) == 2, preview.stdout
 
 
 def sweep_status(sweep: str, capsys) -> dict:
