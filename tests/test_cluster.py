@@ -215,7 +215,7 @@ def test_submitit_requeues_a_preempted_slurm_job_which_resumes_from_its_checkpoi
 def test_ray_launcher_local_instance(tmp_path, store):
     ray = [
         "hydra/launcher=ray",
-        "+hydra.launcher.ray.init.num_cpus=2",
+        "+hydra.launcher.ray.init.num_cpus=1",  # one Ray worker (a whole import of torch and MLflow) runs both jobs
         "+hydra.launcher.ray.init.include_dashboard=false",
     ]
     out = cli([*TWO_JOBS, *ray], cwd=tmp_path, timeout=280)
