@@ -77,7 +77,7 @@ def status(targets: list[str], uri: str | None) -> int:
 
 
 if __name__ == "__main__":
-    # What MLflow, pandas and Matplotlib load (some 160k objects) lives as long as the process: out of
+    # What MLflow, pandas and Matplotlib load lives as long as the process: out of
     # the collector's full passes while it runs, and out of those at its exit, when the interpreter
     # clears one module after another (docs/performance.md has what it saves).
     gc.freeze()

@@ -93,7 +93,7 @@ def display_name(study: Study) -> str:
 class _InView(MaxNLocator):
     """MaxNLocator's ticks less those outside the axis' view. Matplotlib makes a tick object (two
     lines, two labels) for every location its locator gives and draws only those in view: on these
-    panels a third of them, and making them is most of what a 54-panel figure costs."""
+    panels a third of them, and making ticks is a large part of what a 54-panel figure costs."""
 
     def __call__(self):
         low, high = sorted(self.axis.get_view_interval())

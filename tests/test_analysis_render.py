@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 from markdown_it import MarkdownIt
+from matplotlib.ticker import MaxNLocator
 from mlflow import MlflowClient
 
 from analysis import figures
@@ -131,6 +132,14 @@ def test_the_title_of_a_figure_of_any_size_clears_its_panels_titles(client, stor
     assert fig.bbox.contains(title.x0, title.y0) and fig.bbox.contains(title.x1, title.y1)
     panels = [ax.title.get_window_extent(renderer) for ax in fig.axes if ax.get_visible()]
     assert len(panels) == games and not [p for p in panels if p.overlaps(title)]
+
+
+def test_ticks_made_only_where_they_show_draw_the_same_figure(client, store, tmp_path, monkeypatch):
+    study = load_study(odd_study(client, ["Pong", "Breakout", "Seaquest", "Qbert"]).info.run_id, store)
+    figures.panels(study).savefig(tmp_path / "in_view.png", dpi=120)
+    monkeypatch.setattr(figures, "_InView", MaxNLocator)  # a tick for every location the locator gives
+    figures.panels(study).savefig(tmp_path / "every_tick.png", dpi=120)
+    assert digest(tmp_path / "in_view.png") == digest(tmp_path / "every_tick.png")
 
 
 def digest(path: Path) -> str | None:
