@@ -152,7 +152,7 @@ def test_a_parallel_sweep_into_a_new_store_killed_midway_reruns_only_the_rest_th
     logs = "".join(p.read_text() for p in tmp_path.glob("multirun/*/*/*/run.log")) + out.stdout + out.stderr
     assert "database is locked" not in logs and "OperationalError" not in logs
     summary = next(line for line in out.stdout.splitlines() if line.startswith("sweep: 4 jobs"))
-    assert f"{len(done_before)} already finished" in summary
+    assert summary == f"sweep: 4 jobs: {len(done_before)} already finished, {4 - len(done_before)} finished"
     client, [parent], children = runs_of(empty_store)
     assert len(children) == 4 and all(r.info.status == "FINISHED" for r in children)
     assert {r.data.tags["mlflow.parentRunId"] for r in children} == {parent.info.run_id}

@@ -155,9 +155,8 @@ if __name__ == "__main__":
 # (MLflow's variables: the store, the HTTP retries; Hydra's traceback switch; the sweep's parent run, which
 # an in-process sweep of an earlier test leaves set), what only modules the zygote does not load read at
 # import (pygame's and SDL's, set by PettingZoo in an earlier test's process; pyglet's, set when the
-# maze's renderer loaded in one), what torch sets once it
-# compiles (inductor's cache folder, read when compiling, which no run does), and pytest's name of the
-# test running now.
+# maze's renderer loaded in one), what torch sets once it compiles (inductor's cache folder, read when
+# compiling, which no run does), and pytest's name of the test running now.
 READ_WHEN_USED = ("MLFLOW_", "_MLFLOW_", "HYDRA_FULL_ERROR", "CURIOSITY_PARENT_RUN_ID", "PYGAME_", "SDL_",
                   "PYGLET_", "TORCHINDUCTOR_CACHE_DIR", "PYTEST_CURRENT_TEST")  # fmt: skip
 
