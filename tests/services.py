@@ -83,8 +83,10 @@ def postgres():
 
 
 @contextlib.contextmanager
-def mlflow_server(backend_uri: str, artifacts: Path, port: int | None = None):
-    """`mlflow server` on 127.0.0.1 (on `port`, to restart one) with proxied artifacts; yields its http URI."""
+def mlflow_server(backend_uri: str, artifacts: Path, port: int | None = None, stop: int = signal.SIGTERM):
+    """`mlflow server` on 127.0.0.1 (on `port`, to restart one) with proxied artifacts; yields its http URI.
+
+    Stopped with `stop` at the end: SIGTERM lets it finish what it serves, SIGKILL is a crash."""
     port = port or free_port()
     mlflow = Path(sys.executable).with_name("mlflow")
     cmd = [str(mlflow), "server", "--backend-store-uri", backend_uri, "--serve-artifacts"]
@@ -107,7 +109,7 @@ def mlflow_server(backend_uri: str, artifacts: Path, port: int | None = None):
         wait_for(healthy, 120, "mlflow server")
         yield uri
     finally:
-        os.killpg(proc.pid, signal.SIGTERM)
+        os.killpg(proc.pid, stop)
         try:
             proc.wait(timeout=20)
         except subprocess.TimeoutExpired:

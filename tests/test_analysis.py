@@ -19,7 +19,7 @@ from curiosity.run.tracker import Tracker
 from curiosity.schema import PARENT_RUN_ENV, run_key
 from curiosity.study.sweep import SweepCallback
 from curiosity.study.validation import validate
-from tests.conftest import PLUMBING, cli, compose_config
+from tests.conftest import PLUMBING, cli, compose_config, copy_of_new_store
 
 pytestmark = pytest.mark.xdist_group("analysis")  # study_store is built once, on one worker
 
@@ -148,11 +148,20 @@ def log_run(compose_cfg, uri, game, agent, feat, seed, values, parent=None, stat
     return tracker.run_id
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _one_writer():
+    """This process logs the synthetic runs one after another, alone: a new run's wait for another launch
+    creating the same run at the same moment (the Tracker's LEASE_CONFIRM_S) has nobody to wait for."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr("curiosity.run.tracker.LEASE_CONFIRM_S", 0.0)
+        yield
+
+
 @pytest.fixture(scope="module")
-def study_store(tmp_path_factory):
+def study_store(tmp_path_factory, new_store_file):
     """One store for the module (building it is the slow part): the sweep parent and the CURVES runs."""
     tmp = tmp_path_factory.mktemp("study")
-    store = f"sqlite:///{tmp / 'mlflow.db'}"
+    store = copy_of_new_store(new_store_file, tmp)
 
     params = {"env.game": "Pong,Breakout,Seaquest"}
     parent = make_parent(store, ["agent=curiosity,random,extrinsic,ext_int", "feat=rf,idf", "seed=0,1"], params, tmp)

@@ -82,10 +82,10 @@ def artifact_file(run, tag: str) -> Path:
 
 
 def test_a_nan_reward_stops_the_run_failed_at_that_update_with_the_last_good_checkpoint(faulty, store):
-    # 8 envs x 16 steps an update: the reward turns NaN on each env's 41st step, inside update 3.
+    # 4 envs x 32 steps an update (PLUMBING): the reward turns NaN on each env's 73rd step, inside update 3.
     cfg = faulty(
         ["agent=ext_int", *PLUMBING, "scale.total_steps=768", "scale.obs_norm_steps=30", "checkpoint_minutes=60"],
-        nan_after=40,
+        nan_after=72,
     )
     with pytest.raises(Diverged, match=r"diverged at update 3: int/reward_mean=nan|diverged at update 3: .*loss/"):
         train(cfg)
@@ -220,13 +220,13 @@ def test_a_full_disk_stops_in_one_line_with_the_last_checkpoint_kept_and_resumes
 
 
 def crashed_run(faulty, tmp_path, checkpoint_minutes, seed=0):
-    """A run whose env crashes in update 3 (8 envs x 16 steps); returns (its config, the crash switch)."""
+    """A run whose env crashes in update 3 (4 envs x 32 steps); returns (its config, the crash switch)."""
     switch = tmp_path / f"crash-{seed}"
     switch.touch()
     # obs_norm_steps below crash_after: the observation statistics' env (stepped before the run exists) survives.
     cfg = faulty([*PLUMBING, "scale.total_steps=640", "scale.obs_norm_steps=30",
                   f"checkpoint_minutes={checkpoint_minutes}", f"seed={seed}"],
-                 crash_after=40, crash_file=str(switch))  # fmt: skip
+                 crash_after=72, crash_file=str(switch))  # fmt: skip
     with pytest.raises(RuntimeError, match="injected env crash"):
         train(cfg)
     return cfg, switch
@@ -415,8 +415,8 @@ def outage(tmp_path, monkeypatch, new_store_file):
             "tracking=server", f"tracking.uri=http://127.0.0.1:{port}",
             f"tracking.spool_dir={tmp_path / 'spool'}"]  # fmt: skip
 
-    def server():
-        return mlflow_server(backend, artifacts, port)
+    def server():  # killed, as a crash or a lost host ends it: no request it was serving is answered
+        return mlflow_server(backend, artifacts, port, stop=signal.SIGKILL)
 
     return server, args, tmp_path / "spool"
 

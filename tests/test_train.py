@@ -115,7 +115,7 @@ def trained(pinned):
     return train_in_store(uri, ["vae", "pixels"], dict(seen), *PLUMBING)
 
 
-def assert_a_finished_smoke_run(client, run, env, feat, seed, tmp_path):
+def assert_a_finished_smoke_run(client, run, env, feat, seed, tmp_path, num_envs=8):
     assert run.info.status == "FINISHED"
     assert EXPECTED_TAGS <= set(run.data.tags)
     assert (run.data.tags["env"], run.data.tags["feat"], run.data.tags["seed"]) == (env, feat, str(seed))
@@ -123,7 +123,7 @@ def assert_a_finished_smoke_run(client, run, env, feat, seed, tmp_path):
     assert run.data.tags["malloc"] in CHOICES
     assert EXPECTED_METRICS <= set(run.data.metrics)
     assert [m.step for m in client.get_metric_history(run.info.run_id, "perf/sps")] == [128, 256]
-    assert run.data.params["feat.kind"] == feat and run.data.params["scale.num_envs"] == "8"
+    assert run.data.params["feat.kind"] == feat and run.data.params["scale.num_envs"] == str(num_envs)
     artifacts = {a.path for a in client.list_artifacts(run.info.run_id)}
     assert {"config.yaml", "curves", "checkpoints"} <= artifacts
     # The newest checkpoint and the one before it (the fallback); older ones are deleted.
@@ -142,7 +142,8 @@ def test_each_feat_trains_into_mlflow(trained, feat, tmp_path):
     uri, by_feat, _ = trained
     client, found = runs(uri)
     assert len(found) == len(FEATS)  # one run each
-    assert_a_finished_smoke_run(client, by_feat[feat], "Breakout", feat, 0, tmp_path)
+    num_envs = 8 if feat in ("rf", "idf") else 4  # the pinned runs at scale=smoke, vae and pixels with PLUMBING
+    assert_a_finished_smoke_run(client, by_feat[feat], "Breakout", feat, 0, tmp_path, num_envs)
 
 
 @slow
