@@ -37,7 +37,8 @@ FAST_BUDGET_S = 2 * 60
 # epoch of two minibatches an update instead of scale=smoke's 3 x 8, a third of an update's time; and
 # scale=smoke's 128 steps an update from 4 envs of 32 steps, not 8 of 16: an Atari env's set-up loads its
 # ROM twice (seeding it on the first reset loads it again), longer than the env's whole share of a run.
-PLUMBING = ["agent.update_epochs=1", "agent.num_minibatches=2", "scale.num_envs=4", "scale.num_steps=32"]
+PLUMBING_ENVS = 4
+PLUMBING = ["agent.update_epochs=1", "agent.num_minibatches=2", f"scale.num_envs={PLUMBING_ENVS}", "scale.num_steps=32"]
 
 
 def compose_config(overrides=(), sweep: str | None = None):

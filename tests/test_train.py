@@ -20,7 +20,7 @@ from curiosity.run.store import prepare_experiment
 from curiosity.run.trainer import train
 from curiosity.schema import PARENT_RUN_ENV
 from curiosity.study.validation import validate
-from tests.conftest import PLUMBING, cli, compose_config, copy_of_new_store
+from tests.conftest import PLUMBING, PLUMBING_ENVS, cli, compose_config, copy_of_new_store
 
 pytestmark = pytest.mark.xdist_group("train")  # the module's fixtures train once, on one worker
 slow = pytest.mark.slow
@@ -142,7 +142,7 @@ def test_each_feat_trains_into_mlflow(trained, feat, tmp_path):
     uri, by_feat, _ = trained
     client, found = runs(uri)
     assert len(found) == len(FEATS)  # one run each
-    num_envs = 8 if feat in ("rf", "idf") else 4  # the pinned runs at scale=smoke, vae and pixels with PLUMBING
+    num_envs = 8 if feat in ("rf", "idf") else PLUMBING_ENVS  # the pinned runs at scale=smoke, the others PLUMBING
     assert_a_finished_smoke_run(client, by_feat[feat], "Breakout", feat, 0, tmp_path, num_envs)
 
 
