@@ -17,18 +17,21 @@ from omegaconf.errors import OmegaConfBaseException
 
 from curiosity import process
 from curiosity.process import available_cores
+from curiosity.study.configstore import register_configs
 from curiosity.study.cores import is_multirun, share_machine
 from curiosity.study.validation import validate
 
-# The process set-up (curiosity/process.py), before torch loads: here, at the top, for the run itself,
-# each submitit and Ray worker (which then composes its job's config from the ConfigStore) and each
-# spawned env worker, which import this module; and again at the top of main() for joblib's workers,
-# which receive main() pickled by value and never import this module.
+# The process set-up (curiosity/process.py), before torch loads, and the config schema in Hydra's
+# ConfigStore: here, at the top, for the run itself, each submitit and Ray worker (which then composes
+# its job's config from the ConfigStore) and each spawned env worker, which import this module; and
+# again at the top of main() for joblib's workers, which receive main() pickled by value and never
+# import this module.
 try:
     process.configure()
 except ValueError as err:  # CURIOSITY_MALLOC names no allocator mode
     print(err, file=sys.stderr)
     sys.exit(2)  # bad input (curiosity/run/errors.py: EXIT_BAD_INPUT), before anything runs
+register_configs()
 
 # The env workers are spawned processes, and spawn imports this module again in each of them: so
 # MLflow (with pandas and pyarrow) and torch load inside the functions below, never at the top, and a
@@ -40,6 +43,7 @@ log = logging.getLogger("curiosity")
 @hydra.main(version_base="1.3", config_path="conf", config_name="config")
 def main(cfg: DictConfig) -> str:
     process.configure()  # once per process: a no-op where the import above already did it
+    register_configs()
     from curiosity.study.sweep import scrub_hydra_files, stop_with_the_launcher
 
     scrub_hydra_files()

@@ -63,12 +63,12 @@ def learners(feat: str, precision: str, compiled: bool, obs_shape, heads: tuple[
 
     from curiosity.algo.agent import Agent
     from curiosity.algo.reward import RewardNormalizer
-    from curiosity.config import Feat, FeatConfig
+    from curiosity.config import FeatConfig
 
     out = []
     for name, fused, bf16_obs, compile_ in variants(precision, compiled):
         torch.manual_seed(0)
-        agent = Agent(obs_shape, heads, FeatConfig(kind=Feat(feat)), mean, std, bf16=precision == "bf16")
+        agent = Agent(obs_shape, heads, FeatConfig(kind=feat), mean, std, bf16=precision == "bf16")
         if not bf16_obs:  # the float32 path: autocast rounds the batch at each network's first conv
             agent.normalise = lambda obs, norm=agent.obs_norm: norm(obs)  # type: ignore[method-assign]
         if compile_:  # in place: the state dict and every caller stay as they are
@@ -86,15 +86,16 @@ def main() -> None:
     from curiosity.algo.agent import Agent
     from curiosity.algo.ppo import learn
     from curiosity.algo.rollout import RolloutCollector
-    from curiosity.config import AgentConfig, AtariConfig, FeatConfig
+    from curiosity.config import AgentConfig, FeatConfig
     from curiosity.envs import make_vec_env, random_agent_obs_stats
+    from curiosity.envs.atari import AtariConfig
 
     torch.set_num_threads(args.threads)
     env_cfg, cfg = AtariConfig(game="Breakout"), AgentConfig()
     with make_vec_env(env_cfg, list(range(args.num_envs)), args.threads) as venv:
         mean, std = random_agent_obs_stats(env_cfg, 500, 0)
         torch.manual_seed(0)
-        collector_agent = Agent(venv.observation_shape, venv.action_heads, FeatConfig(), mean, std)
+        collector_agent = Agent(venv.observation_shape, venv.action_heads, FeatConfig(kind="rf"), mean, std)
         rollout = RolloutCollector(venv, args.num_steps, torch.device("cpu")).collect(collector_agent)
 
     print(

@@ -66,7 +66,7 @@ def lockstep(args, feat: str, precision: str) -> dict:
     from curiosity.algo.ppo import learn, make_optimizer
     from curiosity.algo.reward import RewardNormalizer
     from curiosity.algo.rollout import RolloutCollector
-    from curiosity.config import AgentConfig, Feat, FeatConfig
+    from curiosity.config import AgentConfig, FeatConfig
     from curiosity.envs import make_vec_env, random_agent_obs_stats
 
     device = throughput.torch_setup(args)
@@ -76,7 +76,7 @@ def lockstep(args, feat: str, precision: str) -> dict:
     with make_vec_env(env_cfg, list(range(args.num_envs)), args.workers) as venv:
         mean, std = random_agent_obs_stats(env_cfg, 500, 0)
         torch.manual_seed(0)
-        reference = Agent(venv.observation_shape, venv.action_heads, FeatConfig(kind=Feat(feat)), mean, std)
+        reference = Agent(venv.observation_shape, venv.action_heads, FeatConfig(kind=feat), mean, std)
         candidate = deepcopy(reference).to(device)
         candidate.bf16 = precision == "bf16"
         learners = [

@@ -28,7 +28,7 @@ def numerics(env_cfg, feats: list[str], threads: int, num_envs: int = 16, num_st
     from curiosity.algo.ppo import ppo_losses
     from curiosity.algo.reward import intrinsic_reward
     from curiosity.algo.rollout import RolloutCollector
-    from curiosity.config import AgentConfig, Feat, FeatConfig
+    from curiosity.config import AgentConfig, FeatConfig
     from curiosity.envs import make_vec_env, random_agent_obs_stats
 
     torch.set_num_threads(threads)
@@ -38,7 +38,7 @@ def numerics(env_cfg, feats: list[str], threads: int, num_envs: int = 16, num_st
         mean, std = random_agent_obs_stats(env_cfg, 500, 0)
     for feat in feats:
         torch.manual_seed(0)
-        agent = Agent(venv.observation_shape, venv.action_heads, FeatConfig(kind=Feat(feat)), mean, std)
+        agent = Agent(venv.observation_shape, venv.action_heads, FeatConfig(kind=feat), mean, std)
         results = {}
         for bf16 in (False, True):
             agent.bf16 = bf16

@@ -59,14 +59,15 @@ def flops_per_step(feat: str, precision: str, num_steps: int, epochs: int) -> di
     from curiosity.algo.ppo import learn, make_optimizer
     from curiosity.algo.reward import RewardNormalizer, intrinsic_reward
     from curiosity.algo.rollout import RolloutCollector
-    from curiosity.config import AgentConfig, AtariConfig, Feat, FeatConfig
+    from curiosity.config import AgentConfig, FeatConfig
     from curiosity.envs import make_vec_env
+    from curiosity.envs.atari import AtariConfig
 
     cfg = AgentConfig(update_epochs=epochs, num_minibatches=COUNT_ENVS)
     with make_vec_env(AtariConfig(game="Breakout"), list(range(COUNT_ENVS)), 0) as venv:
         torch.manual_seed(0)
         shape = venv.observation_shape
-        agent = Agent(shape, venv.action_heads, FeatConfig(kind=Feat(feat)), np.zeros(shape, np.float32), 50.0,
+        agent = Agent(shape, venv.action_heads, FeatConfig(kind=feat), np.zeros(shape, np.float32), 50.0,
                       bf16=precision == "bf16")  # fmt: skip
         with FlopCounterMode(display=False) as policy:
             rollout = RolloutCollector(venv, num_steps, torch.device("cpu")).collect(agent)
@@ -100,8 +101,8 @@ def env_only_sps(num_envs: int, num_steps: int, workers: int, backend: str) -> f
     (which times them after its rollouts: here one untimed rollout's worth of steps first)."""
     import numpy as np
 
-    from curiosity.config import AtariConfig
     from curiosity.envs import make_vec_env
+    from curiosity.envs.atari import AtariConfig
 
     actions = np.random.default_rng(1)
     with make_vec_env(AtariConfig(game="Breakout", backend=backend), list(range(num_envs)), workers) as venv:

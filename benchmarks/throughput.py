@@ -57,7 +57,12 @@ def peak_rss_mb(pids: list[int]) -> float:
 
 def env_config(args, backend: str = "auto"):
     """The env's config; `backend` is Atari's env.backend (the other families have one way to step)."""
-    from curiosity.config import AntConfig, AtariConfig, JugglingConfig, MarioConfig, MazeConfig, Pong2PConfig
+    from curiosity.envs.ant import AntConfig
+    from curiosity.envs.atari import AtariConfig
+    from curiosity.envs.juggling import JugglingConfig
+    from curiosity.envs.mario import MarioConfig
+    from curiosity.envs.maze import MazeConfig
+    from curiosity.envs.pong2p import Pong2PConfig
 
     configs = {"atari": lambda: AtariConfig(game=args.game, backend=backend),
                "mario": lambda: MarioConfig(level=args.level), "pong2p": Pong2PConfig, "maze": MazeConfig,
@@ -93,7 +98,7 @@ def measure(args) -> dict:
     from curiosity.algo.ppo import learn, make_optimizer
     from curiosity.algo.reward import RewardNormalizer
     from curiosity.algo.rollout import RolloutCollector
-    from curiosity.config import AgentConfig, Feat, FeatConfig
+    from curiosity.config import AgentConfig, FeatConfig
     from curiosity.envs import make_vec_env, random_agent_obs_stats
     from curiosity.envs.atari_vector import AtariVecEnv
 
@@ -106,7 +111,7 @@ def measure(args) -> dict:
     venv = lumps[0]
     try:
         mean, std = random_agent_obs_stats(env_cfg, 500, 0)
-        agent = Agent(venv.observation_shape, venv.action_heads, FeatConfig(kind=Feat(args.feat)), mean, std,
+        agent = Agent(venv.observation_shape, venv.action_heads, FeatConfig(kind=args.feat), mean, std,
                       bf16=args.precision == "bf16").to(device)  # fmt: skip
         optimizer = make_optimizer(agent, cfg.lr)
         norm = RewardNormalizer(cfg.gamma)

@@ -1,6 +1,6 @@
 # python run.py [env=atari env.game=<Game>] [feat=rf|idf|vae|pixels] [agent=curiosity|extrinsic|ext_int]
 #               [scale=paper|laptop|smoke] [seed=N] [device=auto|cpu|cuda]
-# Groups mirror the code: env -> curiosity/envs, feat -> curiosity/algo/features.py, agent -> ppo.py and
+# Groups mirror the code: env -> curiosity/envs, feat -> curiosity/algo/features/<kind>.py, agent -> ppo.py and
 # reward.py, scale -> the trainer's budget, tracking -> curiosity/run/store.py and tracker.py.
 # The typed schema of every key is curiosity/config.py.
 defaults:

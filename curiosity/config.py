@@ -11,10 +11,8 @@ import dataclasses
 import re
 from dataclasses import dataclass, field
 from enum import Enum
-from pathlib import Path
 from typing import Any
 
-from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
 # init_from: a run id, or env.<key>:<value> (the same config with that env value).
@@ -23,13 +21,6 @@ INIT_FROM = re.compile(r"^(?:[0-9a-f]{32}|env\.(?P<key>[a-z_]+):(?P<value>.+))$"
 
 class ConfigError(ValueError):
     """A config value that cannot train: the message names the value and the valid choices."""
-
-
-class Feat(Enum):
-    rf = "rf"  # random features: a frozen, randomly initialised CNN
-    idf = "idf"  # inverse-dynamics features
-    vae = "vae"  # VAE posterior mean
-    pixels = "pixels"  # normalised pixels, action-conditioned U-Net dynamics
 
 
 class PolicyKind(Enum):
@@ -44,98 +35,16 @@ class Precision(Enum):
 
 @dataclass
 class EnvConfig:
-    """Base of every environment family; `kind` picks the factory in `curiosity.envs.FAMILIES`."""
+    """Base of every environment family: each family's module (curiosity/envs/<family>.py) subclasses it
+    with its own keys and a `kind` default of its name, and `curiosity.envs.families()` finds it there."""
 
     kind: str = MISSING
-
-
-@dataclass
-class AtariConfig(EnvConfig):
-    """`*NoFrameskip-v4` semantics as in the authors' code (docs/authors-code.md §5.1)."""
-
-    kind: str = "atari"
-    game: str = "Breakout"
-    noop_max: int = 30
-    frame_skip: int = 4
-    max_episode_steps: int = 4500
-    sticky_actions: float = 0.0  # repeat_action_probability; the reference uses none
-    # What steps the envs: vector (ale-py's C++ pool, curiosity/envs/atari_vector.py), python (the
-    # reference's wrappers in worker processes) or auto: vector, except for a game whose run reads the
-    # RAM (Montezuma's rooms), which the pool does not expose.
-    backend: str = "auto"
-
-
-@dataclass
-class MarioConfig(EnvConfig):
-    """Super Mario Bros on nes-py, with the reference's semantics (docs/authors-code.md §5.2)."""
-
-    kind: str = "mario"
-    level: str = "1-1"  # <world>-<stage>: where each episode starts; play continues to the next levels
-    frame_skip: int = 4
-    max_episode_steps: int = 0  # 0: none, as the reference (episodes end at game over)
-
-
-@dataclass
-class Pong2PConfig(EnvConfig):
-    """Two-player Pong: one agent plays both paddles through the joint action (docs/authors-code.md §5.3)."""
-
-    kind: str = "pong2p"
-    frame_skip: int = 4
-    max_episode_steps: int = 0  # 0: none, as the reference (an episode is a whole game)
-
-
-@dataclass
-class MazeConfig(EnvConfig):
-    """The paper's 9-room 3-D maze with a terminal reward, on MiniWorld (curiosity/envs/maze.py)."""
-
-    kind: str = "maze"
-    tv: bool = False  # the noisy TV: a fifth action shows a random picture on a wall of the start room
-    room_size: float = 6.0  # metres per side of each of the 3x3 rooms (a forward step is 0.15 m)
-    doorway: float = 1.5  # metres: the width of the openings between neighbouring rooms
-    max_episode_steps: int = 3000  # the "big" Unity maze's limit in the nearest public glue code
-    frame_skip: int = 1  # no action repeat, as that glue code
-
-
-@dataclass
-class JugglingConfig(EnvConfig):
-    """The paper's Roboschool Juggling (one paddle, two balls) on PyBullet (curiosity/envs/juggling_world.py)."""
-
-    kind: str = "juggling"
-    action_bins: int = 5  # values per dimension of the paddle's 2-D velocity command: 5 x 5 = 25 actions (paper)
-    tilt_degrees: float = 3.0  # the table's slope towards the paddle, which brings the balls back
-    substeps: int = 8  # physics steps of 1/240 s per agent step, as Roboschool Pong (30 agent steps/s)
-    max_lost: int = 3  # the episode ends when this many balls have passed the paddle (each is re-served)
-    max_episode_steps: int = 10_000  # Roboschool Pong's time limit
-
-
-@dataclass
-class AntConfig(EnvConfig):
-    """The paper's Roboschool Ant: PyBullet's AntBulletEnv-v0 from pixels (curiosity/envs/ant.py)."""
-
-    kind: str = "ant"
-    action_bins: int = 5  # torque values per joint, one categorical head per joint (8 heads)
-    camera_distance: float = 3.0  # metres from the torso; the camera follows the ant
-    camera_yaw: float = 0.0  # degrees, as pybullet-envs' own follow camera
-    camera_pitch: float = -30.0
-    max_episode_steps: int = 1000  # the env's own limit (it also ends an episode when the ant falls)
-
-
-@dataclass
-class GymConfig(EnvConfig):
-    """Any registered Gymnasium env with image observations (or rgb_array rendering), through the same
-    preprocessing as the paper's families: 84x84 grayscale, stack of 4 (curiosity/envs/gym_env.py)."""
-
-    kind: str = "gym"
-    id: str = ""  # e.g. MiniWorld-FourRooms-v0, ALE/Pong-v5, curiosity/Maze-v0; module:id imports module first
-    frame_skip: int = 1  # repeat each action this many env steps, keep the last frame
-    max_episode_steps: int = 0  # 0: the env's own time limit
-    action_bins: int = 0  # continuous (Box) actions: this many values per dimension, all combinations; 0: none
-    kwargs: dict[str, Any] = field(default_factory=dict)  # passed to gymnasium.make
+    frame_skip: int = 1  # agent steps repeat each action this many env frames (frames = steps * frame_skip)
 
 
 @dataclass
 class FeatConfig:
-    kind: Feat = MISSING
+    kind: str = MISSING  # a module of curiosity/algo/features: rf, idf, vae, pixels
     dim: int = 512
     layernorm: bool = False  # parameter-free layer norm of the features (reference --layernorm; rf/idf only)
     batchnorm: bool = False  # non-affine batch norm on the embedding (paper: Unity and Mario generalisation)
@@ -223,57 +132,6 @@ class Config:
     checkpoint_minutes: float = 5.0  # 0: after every update
     progress: bool = True  # progress bar on a terminal; one log line per update otherwise
     dry_run: bool = False  # print what each job would do (env, feat, seed, run_key, MLflow state) and exit
-
-
-def register_configs() -> None:
-    """The schema of every key, and the paper's environments as the `paper_env` group, in Hydra's ConfigStore."""
-    cs = ConfigStore.instance()
-    cs.store(name="base_config", node=Config)
-    cs.store(group="schema/env", name="atari", node=AtariConfig)
-    cs.store(group="schema/env", name="mario", node=MarioConfig)
-    cs.store(group="schema/env", name="pong2p", node=Pong2PConfig)
-    cs.store(group="schema/env", name="maze", node=MazeConfig)
-    cs.store(group="schema/env", name="juggling", node=JugglingConfig)
-    cs.store(group="schema/env", name="ant", node=AntConfig)
-    cs.store(group="schema/env", name="gym", node=GymConfig)
-    if ATARI48.exists():  # beside conf/, as run.py is; a copy of the package without it has no paper_env group
-        register_paper_envs(cs)
-
-
-# The paper's 54 environments (its Figure 1), each with the settings its appendix gives its family, as
-# the options of the `paper_env` group: `+paper_env=Juggling` trains one, sweeps/paper54.yaml all 54.
-# The budget stays the scale preset's (the appendix gives none per family). The Atari games are
-# conf/env/atari48.yaml's list, the one place it lives.
-PAPER_FAMILY_SETTINGS: dict[str, dict] = {
-    "atari": {},  # 128 envs, 128-step rollouts, 3 epochs: the defaults
-    "mario": {},
-    "pong2p": {},
-    "juggling": {"scale": {"num_envs": 32}, "agent": {"update_epochs": 6}},
-    "ant": {"scale": {"num_envs": 32}, "agent": {"update_epochs": 6}},
-    "maze": {"scale": {"num_envs": 32, "num_steps": 512}, "agent": {"update_epochs": 8}, "feat": {"batchnorm": True}},
-}
-PAPER_ENVS_BESIDE_ATARI = {"Mario": ("mario", {}), "Pong2P": ("pong2p", {}), "Juggling": ("juggling", {}),
-                           "Ant": ("ant", {}), "Maze": ("maze", {}), "MazeTV": ("maze", {"tv": True})}  # fmt: skip
-
-
-ATARI48 = Path(__file__).resolve().parent.parent / "conf" / "env" / "atari48.yaml"
-
-
-def atari48_games() -> list[str]:
-    from omegaconf import OmegaConf
-
-    return [g.strip() for g in OmegaConf.load(ATARI48).hydra.sweeper.params["env.game"].split(",")]
-
-
-def paper_envs() -> dict[str, tuple[str, dict]]:
-    """Each of the paper's 54 environments: its name -> (env family, env values)."""
-    return {**{game: ("atari", {"game": game}) for game in atari48_games()}, **PAPER_ENVS_BESIDE_ATARI}
-
-
-def register_paper_envs(cs: ConfigStore) -> None:
-    for name, (kind, env) in paper_envs().items():
-        node = {"defaults": [{"override /env": kind}], "env": env, **PAPER_FAMILY_SETTINGS[kind]}
-        cs.store(group="paper_env", name=name, node=node, package="_global_")
 
 
 def to_plain(cfg: Any) -> dict:

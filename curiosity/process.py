@@ -10,8 +10,10 @@ what a module does never depends on which module happened to be imported first.
 - MLflow's environment: no telemetry, no download progress bars, and no "View run at <URI>" printed
   (credentials and all: the trainer logs the store and the run itself, masked);
 - every log record of the process, ours, Hydra's and MLflow's, with credentials masked (`redact`);
-- the `${pid:}` resolver of conf/config.yaml's output directories, and the config schema and the
-  `paper_env` group in Hydra's ConfigStore (curiosity/config.py).
+- the `${pid:}` resolver of conf/config.yaml's output directories.
+
+What composes a config also registers the schema in Hydra's ConfigStore
+(curiosity/study/configstore.py), which an analysis or a benchmark never needs.
 """
 
 from __future__ import annotations
@@ -47,11 +49,8 @@ def configure() -> str:
 
     from omegaconf import OmegaConf
 
-    from curiosity.config import register_configs
-
     # Cached, and Hydra copies the cache into every job's config: a sweep's jobs share their launcher's pid.
     OmegaConf.register_new_resolver("pid", os.getpid, use_cache=True, replace=True)
-    register_configs()
     _configured = True
     return MALLOC
 

@@ -94,6 +94,7 @@ EXT_EPISODES = "ext/episodes"  # episodes finished so far
 RETURN_METRIC = EXT_RETURN_MEAN
 # An env family's episode extras (info["episode_extra"] at an episode's end), logged as env/<extra>:
 # a list-valued one as the size of its union over the run, a number as its mean over the last 100 episodes.
+# Only these are logged (EPISODE_EXTRAS): an episode's record carries other keys too (the env's index).
 VISITED_ROOMS = "visited_rooms"  # Montezuma's Revenge and the 3-D maze: rooms visited so far, over all episodes
 LEVELS = "levels"  # Super Mario Bros: distinct levels reached so far, over all episodes
 SUCCESS = "success"  # the 3-D maze: share of episodes that reached the goal (= ext/return_mean there)
@@ -103,6 +104,8 @@ BOUNCES = "bounces"  # Juggling: bounces on the paddle per episode (= ext/return
 BALLS_LOST = "balls_lost"  # Juggling: balls lost per episode
 DISTANCE = "distance"  # the Ant: progress along the track (+x, metres) per episode
 DISPLACEMENT = "displacement"  # the Ant: distance from the start in any direction per episode
+EPISODE_EXTRAS = (VISITED_ROOMS, LEVELS, SUCCESS, ROOMS_PER_EPISODE, TV_PRESSES, BOUNCES, BALLS_LOST, DISTANCE,
+                  DISPLACEMENT)  # fmt: skip
 ENV_METRIC = "env/{}"
 
 
@@ -146,14 +149,19 @@ KEYED_SINCE_V1 = frozenset(
 KEYED_UNLESS = {"env.backend": "python"}
 
 
-def _drop_new_defaults(data: dict, defaults: dict, prefix: str = "") -> dict:
+# Keys of the frozen set that a family gained later: env.frame_skip became a key of every family after
+# Juggling and the Ant were made without one. For those families it is a new key like any other.
+GAINED_LATER = {"juggling": frozenset({"env.frame_skip"}), "ant": frozenset({"env.frame_skip"})}
+
+
+def _drop_new_defaults(data: dict, defaults: dict, keyed: frozenset[str], prefix: str = "") -> dict:
     out = {}
     for key, value in data.items():
         path = prefix + key
         default = defaults.get(key) if isinstance(defaults, dict) else None
         if isinstance(value, dict):
-            out[key] = _drop_new_defaults(value, default or {}, path + ".")
-        elif path in KEYED_SINCE_V1 or key not in defaults or value != KEYED_UNLESS.get(path, default):
+            out[key] = _drop_new_defaults(value, default or {}, keyed, path + ".")
+        elif path in keyed or key not in defaults or value != KEYED_UNLESS.get(path, default):
             out[key] = value
     return out
 
@@ -177,7 +185,7 @@ def run_key(cfg: Config) -> str:
     data = to_plain(cfg)
     for key in VOLATILE_KEYS:
         data.pop(key, None)
-    data = _drop_new_defaults(data, _defaults(cfg))
+    data = _drop_new_defaults(data, _defaults(cfg), KEYED_SINCE_V1 - GAINED_LATER.get(cfg.env.kind, frozenset()))
     if cfg.agent.policy == PolicyKind.random:
         data = {"env": data["env"], "scale": data["scale"], "seed": data["seed"], "agent": data["agent"]["name"]}
     blob = json.dumps(data, sort_keys=True, separators=(",", ":"))

@@ -18,6 +18,7 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 
 from curiosity import process
+from curiosity.study.configstore import register_configs
 from tests.zygote import Forked, Zygote, under_coverage
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -187,6 +188,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 # Python's own default: the suite's some 200 subprocesses compile the package once, not once each.
 os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
 process.configure()  # as every entry point does first (curiosity/process.py), before torch loads
+register_configs()  # as run.py does: the tests compose the real conf/
 
 
 def pytest_configure(config):

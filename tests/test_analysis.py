@@ -134,7 +134,7 @@ def log_run(compose_cfg, uri, game, agent, feat, seed, values, parent=None, stat
     tags = {"env": game, "env_family": "atari", "feat": feat if learning else "none", "agent": agent,
             "scale": "smoke", "seed": str(seed), "git_sha": "test"}  # fmt: skip
     name = f"{game}-{feat if learning else agent}-s{seed}"
-    with Tracker(cfg.tracking, run_key(cfg), name, tags, parent.info.run_id if parent else None) as tracker:
+    with Tracker.open(cfg.tracking, run_key(cfg), name, tags, parent.info.run_id if parent else None) as tracker:
         tracker.log_params(flatten(to_plain(cfg)))
         rows = [{"update": i + 1, "step": s, "frames": 4 * s, "time_s": float(i), "ext/return_mean": v,
                  "ext/return_best": v + 1.0, "ext/length_mean": 10.0 * v, "perf/sps": 1.0}

@@ -7,8 +7,9 @@ lengths exactly); the frames differ by preprocessing, within the bound docs/auth
 import numpy as np
 import pytest
 
-from curiosity.config import AtariConfig, ConfigError
+from curiosity.config import ConfigError
 from curiosity.envs import VecEnv, env_fn, make_vec_env, validate_env
+from curiosity.envs.atari import AtariConfig
 from curiosity.envs.atari_vector import AtariVecEnv
 
 # Largest and mean per-pixel difference of a frame (0-255 levels) between the two paths: ale-py takes

@@ -8,20 +8,11 @@ import sys
 import pytest
 from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
-from omegaconf.errors import ValidationError
 
 from curiosity import schema
-from curiosity.config import (
-    AgentConfig,
-    AtariConfig,
-    Config,
-    ConfigError,
-    EnvConfig,
-    Feat,
-    FeatConfig,
-    flatten,
-    to_plain,
-)
+from curiosity.config import AgentConfig, Config, ConfigError, FeatConfig, flatten, to_plain
+from curiosity.envs import config_classes
+from curiosity.envs.atari import AtariConfig
 from curiosity.schema import run_key
 from curiosity.study.validation import validate
 from tests.conftest import CONF, cli
@@ -42,7 +33,7 @@ def test_options_exist():
 def test_every_env_and_feat_composes_and_validates(compose_cfg, env, feat):
     needs = {"gym": ["env.id=ALE/Pong-v5"]}.get(env, [])  # env=gym alone is refused (tests/test_maze.py)
     cfg = validate(compose_cfg([f"env={env}", f"feat={feat}", *needs]))
-    assert isinstance(cfg, Config) and cfg.feat.kind == Feat(feat)
+    assert isinstance(cfg, Config) and cfg.feat.kind == feat
 
 
 @pytest.mark.parametrize("agent,scale", list(itertools.product(AGENTS, SCALES)))
@@ -58,14 +49,14 @@ def test_defaults_are_the_papers(compose_cfg):
     assert (a.lr, a.clip_coef, a.ent_coef, a.gamma, a.gae_lambda) == (1e-4, 0.1, 0.001, 0.99, 0.95)
     assert (a.ext_coeff, a.int_coeff, a.use_dones, a.norm_rew, a.norm_adv) == (0.0, 1.0, False, True, True)
     assert (cfg.env.game, cfg.env.noop_max, cfg.env.frame_skip, cfg.env.max_episode_steps) == ("Breakout", 30, 4, 4500)
-    assert cfg.env.sticky_actions == 0.0 and cfg.feat.kind == Feat.rf and s.obs_norm_steps == 10000
+    assert cfg.env.sticky_actions == 0.0 and cfg.feat.kind == "rf" and s.obs_norm_steps == 10000
 
 
 def test_the_composed_defaults_are_the_schemas_which_the_run_key_rule_reads(compose_cfg):
     # One source for every default: the dataclasses. A YAML default that differed from its dataclass
     # default would re-key every run, since the run_key rule compares a key with the dataclass's.
     composed = flatten(to_plain(validate(compose_cfg())))
-    defaults = flatten(to_plain(Config(env=AtariConfig(), feat=FeatConfig(kind=Feat.rf))))
+    defaults = flatten(to_plain(Config(env=AtariConfig(), feat=FeatConfig(kind="rf"))))
     assert composed.keys() == defaults.keys()
     assert {k: v for k, v in composed.items() if defaults[k] != v} == {}
 
@@ -83,14 +74,14 @@ def option_values(group: str, option: str) -> dict:
 
 @pytest.mark.parametrize("group", ["config", "env", "feat", "agent", "scale", "tracking"])
 def test_no_option_file_repeats_a_schema_default(group):
-    families = {cls().kind: cls for cls in EnvConfig.__subclasses__()}
+    families = config_classes()
     repeated = []
     options = ["config"] if group == "config" else sorted(p.stem for p in (CONF / group).glob("*.yaml"))
     for option in options:
         values = option_values(group, option)
         if group == "env" and option not in families:
             continue  # an env set (atari48, ...): sweeper params, no config values
-        base = Config(env=families[option]() if group == "env" else AtariConfig(), feat=FeatConfig(kind=Feat.rf))
+        base = Config(env=families[option]() if group == "env" else AtariConfig(), feat=FeatConfig(kind="rf"))
         defaults = flatten(to_plain(base))
         repeated += [f"{group}/{option}.yaml: {k}={v}" for k, v in values.items()
                      if k.rsplit(".", 1)[-1] not in IDENTITY_KEYS and defaults.get(k, object()) == v]  # fmt: skip
@@ -128,10 +119,9 @@ def test_wrong_type_is_rejected(compose_cfg):
     assert "abc" in str(err.value.__cause__)
 
 
-def test_bad_enum_lists_valid_values(compose_cfg):
-    with pytest.raises((ConfigCompositionException, ValidationError)) as err:
-        compose_cfg(["feat.kind=icm"])
-    assert "rf, idf, vae, pixels" in str(err.value.__cause__ or err.value)
+def test_an_unknown_feature_space_lists_the_known_ones(compose_cfg):
+    with pytest.raises(ConfigError, match="unknown feat.kind='icm'; valid: idf, pixels, rf, vae"):
+        validate(compose_cfg(["feat.kind=icm"]))
 
 
 def test_unknown_key_is_rejected(compose_cfg):
@@ -191,6 +181,12 @@ PINNED_RUN_KEYS = {
     ("env=mario", "feat=idf"): "2457ef80ddd891c6",
     ("agent=random", "env.game=Seaquest", "scale=laptop", "env.backend=python"): "0ed085dc731792da",
     ("env=pong2p", "feat=vae", "precision=bf16"): "0ddd8621a2b7b5c3",
+    # Each family's config lives in its module (curiosity/envs): moving it there keyed no run anew.
+    ("env=juggling",): "89b84f07b75a4484",
+    ("env=ant", "feat=idf"): "849cfb69c5bfe666",
+    ("env=maze", "feat=vae"): "8639a06c2f3a22f2",
+    ("env=gym", "env.id=CartPole-v1"): "b255eee69431bdec",
+    ("env=juggling", "feat=pixels", "agent=ext_int"): "97e78f1ab5323043",
 }
 
 

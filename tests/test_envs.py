@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from curiosity.config import AtariConfig, ConfigError
+from curiosity.config import ConfigError
 from curiosity.envs import env_fn, make_vec_env, validate_env
-from curiosity.envs.atari import NoopReset, games
+from curiosity.envs.atari import AtariConfig, NoopReset, games
 from curiosity.envs.vector import VecEnv
 from curiosity.envs.wrappers import ExtraTimeLimit, FrameSkip, FrameStack, MaxAndSkip, ProcessFrame84, process_frame84
 from tests.fake_env import BrokenEnv, CountingEnv

@@ -24,7 +24,7 @@ import torch
 from mlflow import MlflowClient
 
 from curiosity.config import ConfigError
-from curiosity.envs import FAMILIES
+from curiosity.envs import families
 from curiosity.run.checkpoints import load_checkpoint
 from curiosity.run.errors import CheckpointError, Diverged, Preempted, RunInProgress, StopSignals
 from curiosity.run.lease import Lease
@@ -49,7 +49,7 @@ pytestmark = pytest.mark.slow
 @pytest.fixture
 def faulty(monkeypatch, compose_cfg):
     """faulty(**env_fields, overrides=[...]) -> a smoke config on the fault-injecting Atari family."""
-    monkeypatch.setitem(FAMILIES, "faulty_atari", "tests.fault_envs")
+    monkeypatch.setitem(families(), "faulty_atari", "tests.fault_envs")
 
     def make(overrides=(), **fields):
         cfg = validate(compose_cfg(["scale=smoke", "env_workers=0", "threads=1", "env.game=Pong", *overrides]))
@@ -103,7 +103,7 @@ def test_nan_metrics_are_logged_as_nan(tmp_path, store):
     from curiosity.config import TrackingConfig
     from curiosity.run.tracker import Tracker
 
-    with Tracker(TrackingConfig(), "k" * 16, "nan", {}) as tracker:
+    with Tracker.open(TrackingConfig(), "k" * 16, "nan", {}) as tracker:
         tracker.log_rows([{"step": 1, "ppo/explained_variance": float("nan"), "perf/sps": 1.0}])
         tracker.finish()
     client, run = only_run(store)

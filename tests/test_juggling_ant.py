@@ -6,12 +6,15 @@ from mlflow import MlflowClient
 
 from analysis.__main__ import main as analysis_main
 from analysis.load import load_study
-from curiosity.config import AntConfig, ConfigError, JugglingConfig, paper_envs
+from curiosity.config import ConfigError
 from curiosity.envs import action_heads, ant, juggling
+from curiosity.envs.ant import AntConfig
+from curiosity.envs.juggling import JugglingConfig
 from curiosity.envs.juggling_world import BALL_RADIUS, HALF_LENGTH, HALF_WIDTH, JugglingTable
 from curiosity.envs.wrappers import BinnedActions, BinnedHeads
 from curiosity.run.trainer import train
 from curiosity.schema import run_key
+from curiosity.study.configstore import paper_envs
 from curiosity.study.validation import validate
 from tests.conftest import ROOT, cli, compose_config, run_sweep
 

@@ -7,10 +7,10 @@ from mlflow import MlflowClient
 
 from analysis import figures
 from analysis.load import load_study
-from curiosity.config import ConfigError, MarioConfig, Pong2PConfig
+from curiosity.config import ConfigError
 from curiosity.envs import env_fn, validate_env
-from curiosity.envs.mario import ACTIONS, XProgressReward
-from curiosity.envs.pong2p import JointPong, joint_to_players
+from curiosity.envs.mario import ACTIONS, MarioConfig, XProgressReward
+from curiosity.envs.pong2p import JointPong, Pong2PConfig, joint_to_players
 from curiosity.envs.wrappers import FrameSkip
 from curiosity.run.trainer import train
 from curiosity.study.validation import validate

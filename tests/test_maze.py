@@ -13,8 +13,10 @@ from mlflow import MlflowClient
 from analysis import figures
 from analysis.__main__ import main as analysis_main
 from analysis.load import load_study
-from curiosity.config import ConfigError, GymConfig, MazeConfig
+from curiosity.config import ConfigError
 from curiosity.envs import env_fn, validate_env
+from curiosity.envs.gym_env import GymConfig
+from curiosity.envs.maze import MazeConfig
 from curiosity.envs.maze_world import CHANNELS, FORWARD, LEFT, NOOP, RIGHT, TV, NineRoomMaze
 from curiosity.run.episodes import EpisodeStats
 from curiosity.run.trainer import train
@@ -279,7 +281,7 @@ def _chain(env):
         (["env=gym", "env.id=MountainCarContinuous-v0"], "has continuous actions Box.*set env.action_bins=<n >= 2>"),
         (
             ["env=gym", "env.id=MountainCarContinuous-v0", "env.action_bins=1"],
-            "env.action_bins=1 0 \\(discrete actions\\) or >= 2",
+            "env.action_bins=1 must be 0 \\(discrete actions\\) or >= 2",
         ),
         (["env=gym", "env.id=ALE/Pong-v5", "env.action_bins=3"], "has discrete actions; drop it"),
         (["env=gym", "env.id=test/VectorOnly-v0"], "not an image, and cannot render rgb_array frames"),

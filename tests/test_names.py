@@ -17,6 +17,7 @@ import pytest
 import torch
 
 from curiosity import config, schema
+from curiosity.envs import config_classes
 from tests.conftest import ROOT
 from tests.test_style import python_files
 
@@ -131,7 +132,7 @@ def test_learn_returns_exactly_the_metrics_the_schema_lists_and_must_be_finite_i
 def config_keys() -> set[str]:
     """Every flattened key a run's params can have: the config's, with each env family's fields."""
     keys = set(config.flatten(config.to_plain(config.Config())))
-    for family in config.EnvConfig.__subclasses__():
+    for family in config_classes().values():
         keys |= {f"env.{f.name}" for f in dataclasses.fields(family)}
     return keys
 

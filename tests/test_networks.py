@@ -13,7 +13,7 @@ from curiosity.algo.dynamics import MLPDynamics, UNetDynamics
 from curiosity.algo.networks import LEAKY_SLOPE, Policy, SmallConvNet, fc, glorot_, layer_norm, leaky_relu
 from curiosity.algo.ppo import ppo_update
 from curiosity.algo.rollout import Rollout
-from curiosity.config import AgentConfig, Feat, FeatConfig
+from curiosity.config import AgentConfig, FeatConfig
 
 OBS = (4, 84, 84)
 NA = 6
@@ -22,7 +22,7 @@ NA = 6
 def make_agent(kind: str, **feat) -> Agent:
     torch.manual_seed(0)
     mean = np.full(OBS, 100.0, np.float32)
-    return Agent(OBS, NA, FeatConfig(kind=Feat(kind), **feat), mean, 50.0)
+    return Agent(OBS, NA, FeatConfig(kind=kind, **feat), mean, 50.0)
 
 
 def fake_rollout(e=4, t=5, seed=0) -> Rollout:

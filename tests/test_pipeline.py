@@ -10,7 +10,7 @@ from curiosity.algo.agent import Agent
 from curiosity.algo.ppo import learn, minibatch_losses
 from curiosity.algo.reward import RewardNormalizer, intrinsic_reward
 from curiosity.algo.rollout import RolloutCollector
-from curiosity.config import AgentConfig, Feat, FeatConfig
+from curiosity.config import AgentConfig, FeatConfig
 from curiosity.envs.vector import VecEnv
 from tests.test_rollout import stacked_counting_env
 
@@ -25,7 +25,7 @@ def real_rollout(agent, seed=0):
 
 def make_agent(kind: str, **feat) -> Agent:
     torch.manual_seed(0)
-    return Agent((4, 84, 84), NA, FeatConfig(kind=Feat(kind), **feat), np.full((4, 84, 84), 100.0, np.float32), 50.0)
+    return Agent((4, 84, 84), NA, FeatConfig(kind=kind, **feat), np.full((4, 84, 84), 100.0, np.float32), 50.0)
 
 
 def test_advantages_after_a_real_rollout_are_the_discounted_clipped_game_reward():

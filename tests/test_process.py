@@ -1,5 +1,6 @@
 """Importing the package changes nothing in the process; `curiosity.process.configure()`, the one set-up
-call every entry point makes first, does it all, once. Both checked in a fresh interpreter."""
+call every entry point makes first, sets up the process once, and `register_configs()` fills Hydra's
+ConfigStore once. All checked in a fresh interpreter."""
 
 from __future__ import annotations
 
@@ -37,8 +38,13 @@ process.configure()
 configured = state()
 process.configure()
 again = state()
+from curiosity.study.configstore import register_configs
+register_configs()
+registered = state()
+register_configs()
 print(json.dumps({"modules": modules, "import": changes(before, imported), "configure": changes(imported, configured),
-                  "again": changes(configured, again)}))
+                  "again": changes(configured, again), "registered": changes(again, registered),
+                  "registered_again": changes(registered, state())}))
 """
 
 # What configure() sets, cleared from the probe's environment so that a module setting one is seen.
@@ -66,9 +72,12 @@ def test_importing_every_module_changes_nothing_and_configure_sets_up_the_proces
     assert found["configure"] == {
         "env": ["MLFLOW_DISABLE_TELEMETRY", "MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR",
                 "MLFLOW_SUPPRESS_PRINTING_URL_TO_STDOUT", "THP_MEM_ALLOC_ENABLE"],
-        "factory": True, "pid": True, "schema": ["base_config.yaml", "paper_env"],
+        "factory": True, "pid": True, "schema": [],
     }  # fmt: skip
-    assert found["again"] == {**nothing, "pid": True, "schema": ["base_config.yaml", "paper_env"]}  # once only
+    assert found["again"] == {**nothing, "pid": True}  # once only
+    schema = ["base_config.yaml", "paper_env"]
+    assert found["registered"] == {**nothing, "pid": True, "schema": schema}
+    assert found["registered_again"] == {**nothing, "pid": True, "schema": schema}  # once only
 
 
 def test_a_zombie_is_not_alive():

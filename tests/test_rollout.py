@@ -7,8 +7,8 @@ import torch
 
 from curiosity.algo.agent import RandomAgent
 from curiosity.algo.rollout import RolloutCollector
-from curiosity.config import AtariConfig
 from curiosity.envs import make_vec_env
+from curiosity.envs.atari import AtariConfig
 from curiosity.envs.vector import VecEnv
 from curiosity.envs.wrappers import FrameStack, ProcessFrame84
 from curiosity.study.validation import rollout_bytes

@@ -15,8 +15,8 @@ from mlflow import MlflowClient
 from omegaconf import OmegaConf
 
 from analysis.__main__ import main as analysis_main
-from curiosity.config import AtariConfig
 from curiosity.envs import env_fn
+from curiosity.envs.atari import AtariConfig
 from curiosity.run.store import prepare_experiment
 from curiosity.schema import LEASE_TAG, STOP_REASON_TAG
 from curiosity.study.cores import cpu_share

@@ -14,10 +14,11 @@ import torch
 from torch import nn
 
 from curiosity.algo.actions import ActionHeads
-from curiosity.algo.dynamics import MLPDynamics, UNetDynamics, prediction_error
-from curiosity.algo.features import Encoding, make_feature_space
+from curiosity.algo.dynamics import prediction_error
+from curiosity.algo.features import make_feature_space
+from curiosity.algo.features.base import Encoding
 from curiosity.algo.networks import ObsNormalizer, Policy
-from curiosity.config import Feat, FeatConfig
+from curiosity.config import FeatConfig
 
 
 def split_next(h: torch.Tensor, num_envs: int, num_steps: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -48,19 +49,13 @@ class Agent(nn.Module):
         super().__init__()
         self.heads = ActionHeads(actions)
         self.bf16 = bf16
-        self.feat_kind = feat.kind
         self.obs_norm = ObsNormalizer(obs_shape)
         self.obs_norm.set_stats(ob_mean, ob_std)
         self.policy = Policy(obs_shape, self.heads.width)
         self.features = make_feature_space(feat, obs_shape, self.heads, ob_std)
-        self.dynamics: UNetDynamics | MLPDynamics
-        if feat.kind == Feat.pixels:
-            self.dynamics = UNetDynamics(obs_shape, self.heads)
-        else:
-            self.dynamics = MLPDynamics(feat.dim, self.heads)
+        self.dynamics = self.features.make_dynamics(obs_shape, self.heads)
         # Channels-last conv weights (with channels-last inputs, see ObsNormalizer) let oneDNN skip its
-        # layout reorders: optimisation epochs 1.4x (fp32) and 1.5x (bf16) faster on CPU
-        # (benchmarks/RESULTS.md); same math.
+        # layout reorders (the optimisation epochs' speed-up: benchmarks/RESULTS.md); same math.
         self.to(memory_format=torch.channels_last)  # type: ignore[call-overload]  # Module.to takes it; stubs lag
 
     def normalise(self, obs: torch.Tensor) -> torch.Tensor:
@@ -68,11 +63,10 @@ class Agent(nn.Module):
 
         With rf and idf features, the policy's and the features' first convolutions are their only
         consumers, and autocast would round them to bf16 there anyway (once per network: twice for
-        idf). The VAE's reconstruction target and the pixel space's features are the observations
-        themselves, so those stay float32.
+        idf). A feature space that reads them otherwise says so (`convs_read_obs`), and they stay float32.
         """
-        conv_only = self.feat_kind in (Feat.rf, Feat.idf)
-        return self.obs_norm(obs, torch.bfloat16 if self.bf16 and conv_only else torch.float32)
+        bf16 = self.bf16 and self.features.convs_read_obs
+        return self.obs_norm(obs, torch.bfloat16 if bf16 else torch.float32)
 
     def autocast(self):
         """bfloat16 autocast for the network passes when precision=bf16 (callers cast outputs to float)."""

@@ -13,7 +13,7 @@ import torch
 
 from curiosity.algo.actions import ActionHeads
 from curiosity.algo.agent import Agent
-from curiosity.algo.features import Encoding
+from curiosity.algo.features.base import Encoding
 from curiosity.algo.reward import RewardNormalizer, intrinsic_reward, mix_rewards
 from curiosity.algo.rollout import Rollout, Segments
 from curiosity.config import AgentConfig

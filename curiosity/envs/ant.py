@@ -10,8 +10,8 @@ torso falls or after 1000 steps. Wrappers, innermost first:
 - actions: each joint's torque command in `action_bins` evenly spaced values of [-1, 1], one
   categorical head per joint (8 heads of 5: 40 logits where one categorical would need 390 625),
   the joint action in mixed radix (curiosity/algo/actions.py); the paper says only that it discretised;
-- grayscale (no resize needed) -> stack of 4. No action repeat: the env's own step is 4 physics
-  steps (1/60 s), so frames = agent steps.
+- grayscale (no resize needed) -> stack of 4. No action repeat (env.frame_skip=1): the env's own
+  step is 4 physics steps (1/60 s), so frames = agent steps.
 
 Metrics, for evaluation only: the distance travelled along the track and, since a curious ant may
 walk any way, the displacement from the start; the episode length is ext/length_mean.
@@ -20,15 +20,29 @@ walk any way, the displacement from the start; the episode length is ext/length_
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from curiosity.config import AntConfig, ConfigError
+from curiosity.config import ConfigError, EnvConfig
 from curiosity.envs.juggling import check_renderer
-from curiosity.envs.wrappers import BinnedHeads, FrameStack, ProcessFrame84
+from curiosity.envs.wrappers import BinnedHeads, FrameSkip, FrameStack, ProcessFrame84
 from curiosity.schema import DISPLACEMENT, DISTANCE
+
+
+@dataclass
+class AntConfig(EnvConfig):
+    """The paper's Roboschool Ant: PyBullet's AntBulletEnv-v0 from pixels (curiosity/envs/ant.py)."""
+
+    kind: str = "ant"
+    action_bins: int = 5  # torque values per joint, one categorical head per joint (8 heads)
+    camera_distance: float = 3.0  # metres from the torso; the camera follows the ant
+    camera_yaw: float = 0.0  # degrees, as pybullet-envs' own follow camera
+    camera_pitch: float = -30.0
+    max_episode_steps: int = 1000  # the env's own limit (it also ends an episode when the ant falls)
+
 
 GYM_ID = "AntBulletEnv-v0"
 
@@ -87,5 +101,7 @@ def make_env(cfg: AntConfig, render_mode: str | None = None) -> gym.Env:
 
     env = gym.make(GYM_ID, render_mode="rgb_array", max_episode_steps=cfg.max_episode_steps, disable_env_checker=True)
     env = AntStats(BinnedHeads(FollowCamera(env, cfg), cfg.action_bins))
+    if cfg.frame_skip > 1:
+        env = FrameSkip(env, cfg.frame_skip)
     env = ProcessFrame84(env, crop=False)
     return FrameStack(env)

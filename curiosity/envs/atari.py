@@ -11,13 +11,32 @@ from __future__ import annotations
 
 import difflib
 import functools
+from dataclasses import dataclass
 
 import ale_py
 import gymnasium as gym
 
-from curiosity.config import AtariConfig, ConfigError
+from curiosity.config import ConfigError, EnvConfig
+from curiosity.envs.checks import at_least
 from curiosity.envs.wrappers import ExtraTimeLimit, FrameStack, MaxAndSkip, ProcessFrame84
 from curiosity.schema import VISITED_ROOMS
+
+
+@dataclass
+class AtariConfig(EnvConfig):
+    """`*NoFrameskip-v4` semantics as in the authors' code (docs/authors-code.md §5.1)."""
+
+    kind: str = "atari"
+    game: str = "Breakout"
+    noop_max: int = 30
+    frame_skip: int = 4
+    max_episode_steps: int = 4500
+    sticky_actions: float = 0.0  # repeat_action_probability; the reference uses none
+    # What steps the envs: vector (ale-py's C++ pool, curiosity/envs/atari_vector.py), python (the
+    # reference's wrappers in worker processes) or auto: vector, except for a game whose run reads the
+    # RAM (Montezuma's rooms), which the pool does not expose.
+    backend: str = "auto"
+
 
 gym.register_envs(ale_py)
 
@@ -34,11 +53,7 @@ def validate(cfg: AtariConfig) -> None:
         close = difflib.get_close_matches(cfg.game, games(), n=3, cutoff=0.5)
         hint = f" Did you mean {', '.join(close)}?" if close else ""
         raise ConfigError(f"unknown Atari game env.game={cfg.game!r}.{hint} Valid games: {', '.join(games())}")
-    if cfg.frame_skip < 1 or cfg.max_episode_steps < 1 or cfg.noop_max < 0:
-        raise ConfigError(
-            f"env.frame_skip={cfg.frame_skip} and env.max_episode_steps={cfg.max_episode_steps} must be >= 1, "
-            f"env.noop_max={cfg.noop_max} >= 0"
-        )
+    at_least(cfg, max_episode_steps=1, noop_max=0)
     if not 0.0 <= cfg.sticky_actions < 1.0:
         raise ConfigError(f"env.sticky_actions={cfg.sticky_actions} must be in [0, 1)")
     backend(cfg)  # refuses an unknown one

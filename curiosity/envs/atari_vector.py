@@ -20,7 +20,7 @@ import gymnasium as gym
 import numpy as np
 from ale_py.vector_env import AtariVectorEnv
 
-from curiosity.config import AtariConfig
+from curiosity.envs.atari import AtariConfig
 from curiosity.envs.wrappers import FRAME_SIZE, FRAME_STACK
 
 ALE_FRAME_CAP = 108_000  # ALE's own episode limit in raw frames, the Python path's backstop too

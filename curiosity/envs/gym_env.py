@@ -10,13 +10,28 @@ from __future__ import annotations
 
 import difflib
 import importlib
+from dataclasses import dataclass, field
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from curiosity.config import ConfigError, GymConfig
+from curiosity.config import ConfigError, EnvConfig
+from curiosity.envs.checks import at_least
 from curiosity.envs.wrappers import BinnedActions, ExtraTimeLimit, FrameSkip, FrameStack, ProcessFrame84
+
+
+@dataclass
+class GymConfig(EnvConfig):
+    """Any registered Gymnasium env with image observations (or rgb_array rendering), through the same
+    preprocessing as the paper's families: 84x84 grayscale, stack of 4 (curiosity/envs/gym_env.py)."""
+
+    kind: str = "gym"
+    id: str = ""  # e.g. MiniWorld-FourRooms-v0, ALE/Pong-v5, curiosity/Maze-v0; module:id imports module first
+    max_episode_steps: int = 0  # 0: the env's own time limit
+    action_bins: int = 0  # continuous (Box) actions: this many values per dimension, all combinations; 0: none
+    kwargs: dict[str, Any] = field(default_factory=dict)  # passed to gymnasium.make
+
 
 # Packages whose ids register on import (MiniWorld after the switch to headless rendering).
 PLUGINS = ("ale_py", "curiosity.envs.maze_world")
@@ -57,11 +72,9 @@ def is_image(space: gym.Space) -> bool:
 def validate(cfg: GymConfig) -> None:
     if not cfg.id:
         raise ConfigError("env=gym needs env.id=<a registered Gymnasium id>, e.g. env.id=MiniWorld-FourRooms-v0")
-    if cfg.frame_skip < 1 or cfg.max_episode_steps < 0 or cfg.action_bins < 0 or cfg.action_bins == 1:
-        raise ConfigError(
-            f"env.frame_skip={cfg.frame_skip} must be >= 1, env.max_episode_steps={cfg.max_episode_steps} >= 0 "
-            f"and env.action_bins={cfg.action_bins} 0 (discrete actions) or >= 2"
-        )
+    at_least(cfg, max_episode_steps=0)
+    if cfg.action_bins < 0 or cfg.action_bins == 1:
+        raise ConfigError(f"env.action_bins={cfg.action_bins} must be 0 (discrete actions) or >= 2")
     _spec(cfg.id)
     try:
         env = make_env(cfg)

@@ -2,17 +2,32 @@
 
 Wrappers, innermost first: the world's 84x84 RGB frame -> its 2-D velocity command in
 `action_bins` values per axis, every combination one action (5 x 5 = 25, the paper's) ->
-grayscale (no resize needed) -> stack of 4. No action repeat: one agent step is the world's 8
-physics steps (1/30 s), so frames = agent steps. The world's own limits end episodes.
+grayscale (no resize needed) -> stack of 4. No action repeat (env.frame_skip=1, the paper's): one
+agent step is the world's 8 physics steps (1/30 s), so frames = agent steps. The world's own limits end episodes.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import gymnasium as gym
 
-from curiosity.config import ConfigError, JugglingConfig
-from curiosity.envs.wrappers import BinnedActions, FrameStack, ProcessFrame84
+from curiosity.config import ConfigError, EnvConfig
+from curiosity.envs.wrappers import BinnedActions, FrameSkip, FrameStack, ProcessFrame84
 from curiosity.schema import BALLS_LOST, BOUNCES
+
+
+@dataclass
+class JugglingConfig(EnvConfig):
+    """The paper's Roboschool Juggling (one paddle, two balls) on PyBullet (curiosity/envs/juggling_world.py)."""
+
+    kind: str = "juggling"
+    action_bins: int = 5  # values per dimension of the paddle's 2-D velocity command: 5 x 5 = 25 actions (paper)
+    tilt_degrees: float = 3.0  # the table's slope towards the paddle, which brings the balls back
+    substeps: int = 8  # physics steps of 1/240 s per agent step, as Roboschool Pong (30 agent steps/s)
+    max_lost: int = 3  # the episode ends when this many balls have passed the paddle (each is re-served)
+    max_episode_steps: int = 10_000  # Roboschool Pong's time limit
+
 
 GYM_ID = "curiosity/Juggling-v0"
 if GYM_ID not in gym.registry:
@@ -69,5 +84,7 @@ def make_env(cfg: JugglingConfig, render_mode: str | None = None) -> gym.Env:
         render_mode=render_mode,
     )
     env = JugglingStats(BinnedActions(env, cfg.action_bins))
+    if cfg.frame_skip > 1:
+        env = FrameSkip(env, cfg.frame_skip)
     env = ProcessFrame84(env, crop=False)
     return FrameStack(env)

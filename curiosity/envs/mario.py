@@ -10,13 +10,26 @@ retro's 224x240 -> grayscale, 84 wide x 110 high, rows 18:102 -> stack of 4; the
 from __future__ import annotations
 
 import re
+from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
 
-from curiosity.config import ConfigError, MarioConfig
+from curiosity.config import ConfigError, EnvConfig
+from curiosity.envs.checks import at_least, importable
 from curiosity.envs.wrappers import ExtraTimeLimit, FrameSkip, FrameStack, ProcessFrame84
 from curiosity.schema import LEVELS
+
+
+@dataclass
+class MarioConfig(EnvConfig):
+    """Super Mario Bros on nes-py, with the reference's semantics (docs/authors-code.md §5.2)."""
+
+    kind: str = "mario"
+    level: str = "1-1"  # <world>-<stage>: where each episode starts; play continues to the next levels
+    frame_skip: int = 4
+    max_episode_steps: int = 0  # 0: none, as the reference (episodes end at game over)
+
 
 # reference LimitedDiscreteActions over the NES buttons: none, UP, DOWN, LEFT, RIGHT, B, A, B+A,
 # LEFT+B, LEFT+A, LEFT+B+A, RIGHT+B, RIGHT+A, RIGHT+B+A
@@ -30,14 +43,8 @@ LEVEL = re.compile(r"^([1-8])-([1-4])$")
 def validate(cfg: MarioConfig) -> None:
     if not LEVEL.match(cfg.level):
         raise ConfigError(f"unknown Mario level env.level={cfg.level!r}; valid: 1-1 .. 8-4 (<world 1-8>-<stage 1-4>)")
-    if cfg.frame_skip < 1 or cfg.max_episode_steps < 0:
-        raise ConfigError(
-            f"env.frame_skip={cfg.frame_skip} must be >= 1 and env.max_episode_steps={cfg.max_episode_steps} >= 0"
-        )
-    try:
-        import gym_super_mario_bros  # noqa: F401
-    except ImportError as err:
-        raise ConfigError(f"env=mario needs gym-super-mario-bros and nes-py ({err}); run `bash install.sh`") from None
+    at_least(cfg, max_episode_steps=0)
+    importable("gym_super_mario_bros", "gym-super-mario-bros and nes-py", cfg)
 
 
 def label(cfg: MarioConfig) -> str:

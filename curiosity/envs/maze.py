@@ -13,12 +13,26 @@ gives the raw world after `import curiosity.envs`.
 from __future__ import annotations
 
 import functools
+from dataclasses import dataclass
 
 import gymnasium as gym
 
-from curiosity.config import ConfigError, MazeConfig
+from curiosity.config import ConfigError, EnvConfig
+from curiosity.envs.checks import at_least
 from curiosity.envs.wrappers import FrameSkip, FrameStack, ProcessFrame84
 from curiosity.schema import ROOMS_PER_EPISODE, SUCCESS, TV_PRESSES, VISITED_ROOMS
+
+
+@dataclass
+class MazeConfig(EnvConfig):
+    """The paper's 9-room 3-D maze with a terminal reward, on MiniWorld (curiosity/envs/maze.py)."""
+
+    kind: str = "maze"
+    tv: bool = False  # the noisy TV: a fifth action shows a random picture on a wall of the start room
+    room_size: float = 6.0  # metres per side of each of the 3x3 rooms (a forward step is 0.15 m)
+    doorway: float = 1.5  # metres: the width of the openings between neighbouring rooms
+    max_episode_steps: int = 3000  # the "big" Unity maze's limit in the nearest public glue code
+
 
 WORLD = "curiosity.envs.maze_world:NineRoomMaze"
 GYM_IDS = {"curiosity/Maze-v0": {}, "curiosity/MazeTV-v0": {"tv": True}}
@@ -39,10 +53,7 @@ def validate(cfg: MazeConfig) -> None:
             f"env.room_size={cfg.room_size} must be >= 3 and env.doorway={cfg.doorway} within "
             f"[0.9, room_size - 1] (the agent is 0.8 m wide)"
         )
-    if cfg.frame_skip < 1 or cfg.max_episode_steps < 1:
-        raise ConfigError(
-            f"env.frame_skip={cfg.frame_skip} and env.max_episode_steps={cfg.max_episode_steps} must be >= 1"
-        )
+    at_least(cfg, max_episode_steps=1)
     check_renderer()
 
 

@@ -9,25 +9,31 @@ Then: repeat 4 frames, keep the last -> 84x84 grayscale, no crop -> stack of 4.
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
 
-from curiosity.config import ConfigError, Pong2PConfig
+from curiosity.config import EnvConfig
+from curiosity.envs.checks import at_least, importable
 from curiosity.envs.wrappers import ExtraTimeLimit, FrameSkip, FrameStack, ProcessFrame84
+
+
+@dataclass
+class Pong2PConfig(EnvConfig):
+    """Two-player Pong: one agent plays both paddles through the joint action (docs/authors-code.md §5.3)."""
+
+    kind: str = "pong2p"
+    frame_skip: int = 4
+    max_episode_steps: int = 0  # 0: none, as the reference (an episode is a whole game)
+
 
 PER_PLAYER = 6  # pong_v3's minimal action set: NOOP, FIRE, RIGHT, LEFT, RIGHTFIRE, LEFTFIRE
 
 
 def validate(cfg: Pong2PConfig) -> None:
-    if cfg.frame_skip < 1 or cfg.max_episode_steps < 0:
-        raise ConfigError(
-            f"env.frame_skip={cfg.frame_skip} must be >= 1 and env.max_episode_steps={cfg.max_episode_steps} >= 0"
-        )
-    try:
-        from pettingzoo.atari import pong_v3  # noqa: F401
-    except ImportError as err:
-        raise ConfigError(f"env=pong2p needs pettingzoo[atari] ({err}); run `bash install.sh`") from None
+    at_least(cfg, max_episode_steps=0)
+    importable("pettingzoo.atari.pong_v3", "pettingzoo[atari]", cfg)
 
 
 def label(cfg: Pong2PConfig) -> str:

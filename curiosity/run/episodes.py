@@ -7,6 +7,7 @@ from collections import deque
 import numpy as np
 
 from curiosity.schema import (
+    EPISODE_EXTRAS,
     EXT_EPISODES,
     EXT_LENGTH_MEAN,
     EXT_RETURN_BEST,
@@ -33,10 +34,11 @@ class EpisodeStats:
             self.returns.append(float(ep["return"]))
             self.lengths.append(int(ep["length"]))
             self.best_return = max(self.best_return, float(ep["return"]))
-            for key, value in ep.items():
+            for key in EPISODE_EXTRAS:
+                value = ep.get(key)
                 if isinstance(value, (list, tuple, set)):
                     self.visited.setdefault(key, set()).update(value)
-                elif key not in ("return", "length") and isinstance(value, (int, float, np.number)):
+                elif isinstance(value, (int, float, np.number)):
                     self.recent.setdefault(key, deque(maxlen=RECENT)).append(float(value))
         self.count += len(episodes)
         metrics = {EXT_EPISODES: float(self.count)}

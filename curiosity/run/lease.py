@@ -22,6 +22,16 @@ log = logging.getLogger(__name__)
 LEASE_CONFIRM_S = 0.5  # two launches that write the lease at once both read it back after this; one wins
 
 
+def new_holder() -> str:
+    """Who holds a lease: this host, this process, and a nonce (a pid can be reused)."""
+    return f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
+
+
+def lease_tags(holder: str, seconds: float) -> dict[str, str]:
+    """The run's lease tags for `holder`, expiring `seconds` from now."""
+    return {LEASE_TAG: holder, LEASE_EXPIRES_TAG: f"{time.time() + seconds:.3f}"}
+
+
 class Lease:
     """Which process trains a run, on any store: a tag that a heartbeat thread renews.
 
@@ -36,16 +46,18 @@ class Lease:
     holder is recognised by its pid, so there is no heartbeat: no second writer thread on the file.
     """
 
-    def __init__(self, client: MlflowClient, run_id: str, seconds: float, heartbeat: bool = True):
+    def __init__(
+        self, client: MlflowClient, run_id: str, seconds: float, heartbeat: bool = True, holder: str | None = None
+    ):
         self.client, self.run_id, self.seconds, self.heartbeat = client, run_id, seconds, heartbeat
-        self.holder = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
+        self.holder = holder or new_holder()
         self.lost: str | None = None
         self.renewed = time.monotonic()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
     def tags(self) -> dict[str, str]:
-        return {LEASE_TAG: self.holder, LEASE_EXPIRES_TAG: f"{time.time() + self.seconds:.3f}"}
+        return lease_tags(self.holder, self.seconds)
 
     def check_free(self, tags: dict[str, str]) -> None:
         holder = tags.get(LEASE_TAG)

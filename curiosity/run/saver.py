@@ -22,6 +22,7 @@ from curiosity.run.checkpoints import load_checkpoint, save_checkpoint
 from curiosity.run.errors import DiskFull, LeaseLost, TrackingOutage, full_disk
 from curiosity.run.state import TrainingState
 from curiosity.run.tracker import Tracker
+from curiosity.schema import CHECKPOINT_TAG, PREVIOUS_CHECKPOINT_TAG
 
 log = logging.getLogger(__name__)
 
@@ -55,6 +56,12 @@ class Spool:
 
     def clear(self) -> None:
         self.path.unlink(missing_ok=True)
+
+
+def has_checkpoint(run, spool: Spool) -> bool:
+    """Whether a resumable run saved a checkpoint (to the store, or the spool in an outage): it resumes from it."""
+    tags = run.data.tags
+    return bool(tags.get(CHECKPOINT_TAG) or tags.get(PREVIOUS_CHECKPOINT_TAG)) or spool.path.exists()
 
 
 def newest_checkpoint(tracker: Tracker, spool: Spool) -> dict | None:

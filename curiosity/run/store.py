@@ -17,11 +17,17 @@ from pathlib import Path
 import requests
 from mlflow import MlflowClient
 from mlflow.exceptions import MlflowException
+from sqlalchemy.exc import SQLAlchemyError
 
 from curiosity.run.errors import TrackingOutage
 from curiosity.schema import ALSO_IN_SWEEP_TAG, EXPERIMENT_TAGS, PARENT_TAG, RUN_KEY_TAG
 
 log = logging.getLogger(__name__)
+
+# What a store that cannot be reached raises: no connection (requests' errors, the OS's), the
+# database's driver (SQLAlchemy: a locked, missing or unreadable file, a refused connection), or
+# MLflow's own wrapping of either once its retries are spent.
+UNREACHABLE = (requests.RequestException, OSError, SQLAlchemyError, MlflowException)
 
 
 class RunState(StrEnum):
@@ -33,13 +39,15 @@ class RunState(StrEnum):
 
 
 def store_reachable(uri: str, client: MlflowClient | None = None) -> bool:
-    """One cheap request, without MLflow's retries: a server's /health, or any read from a database store."""
+    """One cheap request, without MLflow's retries: a server's /health, or any read from a database store.
+
+    Only a failure to reach the store counts as unreachable; any other error is a bug, and raised."""
     try:
         if uri.startswith(("http://", "https://")):
             return requests.get(uri.rstrip("/") + "/health", timeout=5).status_code < 500  # 401 from a proxy: up
         (client or MlflowClient(uri)).search_experiments(max_results=1)
         return True
-    except Exception:
+    except UNREACHABLE:
         return False
 
 
@@ -119,18 +127,22 @@ def share_with_sweep(uri: str, experiment: str, run_key: str, parent_run_id: str
         client.set_tag(run.info.run_id, ALSO_IN_SWEEP_TAG.format(parent_run_id), "true")
 
 
-def lookup_state(uri: str, experiment: str, run_key: str) -> RunState:
-    """What a launch would do with this run_key, without creating a store, an experiment or a run."""
+def lookup_run(uri: str, experiment: str, run_key: str):
+    """(state, run) that a launch would find for this run_key, without creating a store, an experiment or a run."""
     db = sqlite_path(uri)
     if db is not None and not db.exists():
-        return RunState.NEW
+        return RunState.NEW, None
     client = MlflowClient(uri)
     try:
         exp = client.get_experiment_by_name(experiment)
-        return RunState.NEW if exp is None else find_run(client, exp.experiment_id, run_key)[0]
+        return (RunState.NEW, None) if exp is None else find_run(client, exp.experiment_id, run_key)
     except Exception as err:
         if store_reachable(uri, client):
             raise
         raise TrackingOutage(
             f"the tracking store {uri} is unreachable ({str(err).splitlines()[0][:300]}); nothing was started"
         ) from err
+
+
+def lookup_state(uri: str, experiment: str, run_key: str) -> RunState:
+    return lookup_run(uri, experiment, run_key)[0]

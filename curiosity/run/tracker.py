@@ -16,7 +16,7 @@ from mlflow.entities import Metric, Param, RunTag
 from curiosity.config import TrackingConfig
 from curiosity.process import redact
 from curiosity.run.errors import DiskFull, LeaseLost, RunInProgress, TrackingOutage, stop_reason
-from curiosity.run.lease import LEASE_CONFIRM_S, Lease
+from curiosity.run.lease import LEASE_CONFIRM_S, Lease, lease_tags, new_holder
 from curiosity.run.store import RunState, find_run, flock, prepare_experiment, sqlite_path, store_reachable
 from curiosity.schema import (
     ALWAYS_LOGGED,
@@ -33,69 +33,70 @@ from curiosity.schema import (
 log = logging.getLogger(__name__)
 
 
+def first_of_its_key(client: MlflowClient, experiment_id: str, run_key: str, run) -> None:
+    """Launches that created a run for the same new run_key at once: the earliest run wins."""
+    time.sleep(LEASE_CONFIRM_S)
+    runs = client.search_runs([experiment_id], f"tags.{RUN_KEY_TAG} = '{run_key}'", max_results=50)
+    first = min(runs, key=lambda r: (r.info.start_time, r.info.run_id))
+    if first.info.run_id != run.info.run_id:
+        client.delete_run(run.info.run_id)
+        raise RunInProgress(f"run_key {run_key} was created at the same moment by another launch ({first.info.run_id})")
+
+
 class Tracker:
     """The MLflow run of one experiment identity: new, resumable (never FINISHED), or finished.
 
-    Use as a context manager: it holds the run's lease while open, and on exit it marks the run
-    FAILED (an error) or KILLED (a signal, Ctrl-C: resumable, with the reason) unless finish() was called.
+    `Tracker.open(...)` finds or creates the run and takes its lease; use the result as a context
+    manager: it holds the lease while open, and on exit it marks the run FAILED (an error) or KILLED
+    (a signal, Ctrl-C: resumable, with the reason) unless finish() was called.
     """
 
-    def __init__(
-        self, cfg: TrackingConfig, run_key: str, run_name: str, tags: dict[str, str], parent_run_id: str | None = None
-    ):
-        self.uri = tracking_uri(cfg)
-        self.run_key = run_key
-        self.experiment_id = prepare_experiment(self.uri, cfg.experiment)
-        self.client = MlflowClient(self.uri)
-        self._exit_stack = contextlib.ExitStack()
-        self.lease: Lease | None = None
-        db = sqlite_path(self.uri)
-        if db is not None:
-            # One trainer per experiment identity on this machine; the kernel drops the lock if the process dies.
-            lock = db.parent / "mlruns" / ".locks" / f"{run_key}.lock"
-            if not self._exit_stack.enter_context(flock(lock, blocking=False)):
-                self._exit_stack.close()
-                raise RunInProgress(f"run_key {run_key} is being trained by another process on this machine")
+    def __init__(self, uri: str, run_key: str, experiment_id: str, client: MlflowClient, state: RunState, run,
+                 lease: Lease | None, exit_stack: contextlib.ExitStack):  # fmt: skip
+        self.uri, self.run_key, self.experiment_id, self.client = uri, run_key, experiment_id, client
+        self.state, self.run, self.run_id, self.lease = state, run, run.info.run_id, lease
+        self._exit_stack = exit_stack
+        self._done = state == RunState.FINISHED
+
+    @classmethod
+    def open(
+        cls, cfg: TrackingConfig, run_key: str, run_name: str, tags: dict[str, str], parent_run_id: str | None = None
+    ) -> Tracker:
+        """The run of `run_key`, ready: found (or created, a child of `parent_run_id`), its lease held."""
+        uri = tracking_uri(cfg)
+        experiment_id = prepare_experiment(uri, cfg.experiment)
+        client = MlflowClient(uri)
+        stack = contextlib.ExitStack()
         try:
-            self._open(cfg, run_name, tags, parent_run_id)
+            db = sqlite_path(uri)
+            if db is not None:
+                # One trainer per experiment identity on this machine; the kernel drops the lock if the process dies.
+                lock = db.parent / "mlruns" / ".locks" / f"{run_key}.lock"
+                if not stack.enter_context(flock(lock, blocking=False)):
+                    raise RunInProgress(f"run_key {run_key} is being trained by another process on this machine")
+            heartbeat = db is None
+            state, run = find_run(client, experiment_id, run_key)
+            lease = None
+            if state == RunState.RESUMABLE:
+                lease = Lease(client, run.info.run_id, cfg.lease_seconds, heartbeat)
+                lease.acquire()
+                client.update_run(run.info.run_id, status="RUNNING")
+            elif state == RunState.NEW:
+                holder = new_holder()
+                tags = {**tags, RUN_KEY_TAG: run_key, **lease_tags(holder, cfg.lease_seconds)}
+                if parent_run_id:
+                    tags[PARENT_TAG] = parent_run_id
+                    tags[SWEEP_TAG] = client.get_run(parent_run_id).data.tags.get(SWEEP_TAG, "")
+                run = client.create_run(experiment_id, run_name=run_name, tags=tags)
+                first_of_its_key(client, experiment_id, run_key, run)
+                lease = Lease(client, run.info.run_id, cfg.lease_seconds, heartbeat, holder)
+                lease.confirm(wait=False)  # first_of_its_key waited
+            if lease is not None:
+                stack.callback(lease.release)
         except BaseException:
-            self._exit_stack.close()
+            stack.close()
             raise
-
-    def _open(self, cfg: TrackingConfig, run_name: str, tags: dict[str, str], parent_run_id: str | None) -> None:
-        self.state, run = find_run(self.client, self.experiment_id, self.run_key)
-        heartbeat = sqlite_path(self.uri) is None
-        if self.state == RunState.RESUMABLE:
-            self.lease = Lease(self.client, run.info.run_id, cfg.lease_seconds, heartbeat)
-            self.lease.acquire()
-            self.client.update_run(run.info.run_id, status="RUNNING")
-        elif self.state == RunState.NEW:
-            tags = {**tags, RUN_KEY_TAG: self.run_key}
-            if parent_run_id:
-                tags[PARENT_TAG] = parent_run_id
-                tags[SWEEP_TAG] = self.client.get_run(parent_run_id).data.tags.get(SWEEP_TAG, "")
-            lease = Lease(self.client, "", cfg.lease_seconds, heartbeat)
-            run = self.client.create_run(self.experiment_id, run_name=run_name, tags={**tags, **lease.tags()})
-            lease.run_id = run.info.run_id
-            self.lease = lease
-            self._first_of_its_key(run)
-            lease.confirm(wait=False)  # _first_of_its_key waited
-        if self.lease is not None:
-            self._exit_stack.callback(self.lease.release)
-        self.run_id = run.info.run_id
-        self.run = run
-        self._done = self.state == RunState.FINISHED
-
-    def _first_of_its_key(self, run) -> None:
-        """Launches that created a run for the same new run_key at once: the earliest run wins."""
-        time.sleep(LEASE_CONFIRM_S)
-        runs = self.client.search_runs([self.experiment_id], f"tags.{RUN_KEY_TAG} = '{self.run_key}'", max_results=50)
-        first = min(runs, key=lambda r: (r.info.start_time, r.info.run_id))
-        if first.info.run_id != run.info.run_id:
-            self.client.delete_run(run.info.run_id)
-            raise RunInProgress(
-                f"run_key {self.run_key} was created at the same moment by another launch ({first.info.run_id})"
-            )
+        return cls(uri, run_key, experiment_id, client, state, run, lease, stack)
 
     def __enter__(self):
         return self

@@ -24,11 +24,11 @@ from curiosity.algo.rollout import RolloutCollector
 from curiosity.config import Config, PolicyKind, Precision, flatten, to_plain
 from curiosity.envs import action_heads, env_fn, env_label, make_vec_env
 from curiosity.process import available_cores, git_sha, redact
-from curiosity.run.errors import Diverged, LeaseLost, Outcome, StopSignals
+from curiosity.run.errors import Diverged, LeaseLost, Outcome, RunInProgress, StopSignals
 from curiosity.run.finetune import initial_weights
-from curiosity.run.saver import Saver, Spool, newest_checkpoint
+from curiosity.run.saver import Saver, Spool, has_checkpoint, newest_checkpoint
 from curiosity.run.state import TrainingState, build_state
-from curiosity.run.store import RunState, lookup_state, share_with_sweep
+from curiosity.run.store import RunState, lookup_run, share_with_sweep
 from curiosity.run.tracker import Tracker
 from curiosity.run.video import record_video
 from curiosity.schema import (
@@ -104,11 +104,14 @@ def train(cfg: Config, parent_run_id: str | None = None) -> Outcome:
     """
     key = run_key(cfg)
     uri = tracking_uri(cfg.tracking)
-    found = lookup_state(uri, cfg.tracking.experiment, key)
+    found, run = lookup_run(uri, cfg.tracking.experiment, key)
     if found == RunState.FINISHED:
         log.info("run_key %s already finished; nothing to do", key)
         share_with_sweep(uri, cfg.tracking.experiment, key, parent_run_id)
         return Outcome.ALREADY_FINISHED
+    # A run that saved a checkpoint resumes from it, which brings its observation statistics; any other
+    # (new, or dead before its first checkpoint) starts afresh and measures them.
+    resume = found == RunState.RESUMABLE and has_checkpoint(run, Spool(cfg.tracking.spool_dir, run.info.run_id))
     torch.set_num_threads(cfg.threads or available_cores())
     device = resolve_device(cfg.device)
     set_tf32(cfg.tf32)
@@ -117,24 +120,25 @@ def train(cfg: Config, parent_run_id: str | None = None) -> Outcome:
     probe = env_fn(cfg.env)()
     obs_shape, heads = probe.observation_space.shape, action_heads(probe)
     probe.close()
-    fresh = found == RunState.NEW
     init = initial_weights(cfg, uri) if cfg.init_from else None
-    state = build_state(cfg, obs_shape, heads, device, obs_stats=fresh, init=init)
+    state = build_state(cfg, obs_shape, heads, device, obs_stats=not resume, init=init)
 
     learning = cfg.agent.policy == PolicyKind.ppo
-    label, feat = env_label(cfg.env), cfg.feat.kind.value if learning else "none"
+    label, feat = env_label(cfg.env), cfg.feat.kind if learning else "none"
     hardware = torch.cuda.get_device_name(device) if device.type == "cuda" else device.type
     tags = {ENV_TAG: label, ENV_FAMILY_TAG: cfg.env.kind, FEAT_TAG: feat, AGENT_TAG: cfg.agent.name,
             SCALE_TAG: cfg.scale.name, SEED_TAG: str(cfg.seed), GIT_SHA_TAG: git_sha(), HARDWARE_TAG: hardware,
             CORES_TAG: str(torch.get_num_threads()), MALLOC_TAG: process.MALLOC}  # fmt: skip
     name = f"{label}-{feat if learning else cfg.agent.name}-s{cfg.seed}"
-    with Tracker(cfg.tracking, key, name, tags, parent_run_id) as tracker, StopSignals() as signals:
+    with Tracker.open(cfg.tracking, key, name, tags, parent_run_id) as tracker, StopSignals() as signals:
         log.info("MLflow store %s (run %s, run_key %s)", tracker.uri, tracker.run_id, key)
         log.info("dashboard: %s", dashboard(tracker.uri, tracker.experiment_id))
         if tracker.state == RunState.FINISHED:
             share_with_sweep(uri, cfg.tracking.experiment, key, parent_run_id)
             return Outcome.ALREADY_FINISHED
         ckpt = newest_checkpoint(tracker, Spool(cfg.tracking.spool_dir, tracker.run_id))
+        if ckpt is None and resume:  # only a launch beside this one could have changed the run since
+            raise RunInProgress(f"run {tracker.run_id} changed while this launch opened it; launch again")
         if ckpt is not None:
             state.load_state_dict(ckpt, device)
             last = tracker.last_logged_step()  # rows saved with the checkpoint but not yet in MLflow
@@ -143,8 +147,6 @@ def train(cfg: Config, parent_run_id: str | None = None) -> Outcome:
                 "resumed from update %d (%d agent steps)", state.update, state.curve[-1]["step"] if state.curve else 0
             )
         else:
-            if not fresh:  # the run died before its first checkpoint: start it afresh
-                state = build_state(cfg, obs_shape, heads, device, obs_stats=True, init=init)
             start_run(cfg, tracker, init)
         del ckpt
         run_loop(cfg, state, tracker, device, signals)
@@ -192,7 +194,7 @@ def run_loop(cfg: Config, state: TrainingState, tracker: Tracker, device: torch.
             check_finite(state, metrics, update)
             state.update, state.elapsed_s = update, state.elapsed_s + seconds
             steps = update * batch
-            row = {"update": update, "step": steps, "frames": steps * getattr(cfg.env, "frame_skip", 1),
+            row = {"update": update, "step": steps, "frames": steps * cfg.env.frame_skip,
                    "time_s": state.elapsed_s, **state.episodes.add(rollout.episodes),
                    EXT_ROLLOUT_REWARD: rollout.ext_rewards.sum(1).mean().item(), **metrics,
                    PERF_SPS: batch / seconds, PERF_ROLLOUT_S: rollout_s,

@@ -33,7 +33,7 @@ def record_video(agent: Agent, cfg: EnvConfig, path: Path, max_steps: int, seed:
             break
     hz = ATARI_HZ if cfg.kind in EMULATED else env.metadata.get("render_fps") or 30
     env.close()
-    fps = hz / getattr(cfg, "frame_skip", 1)
+    fps = hz / cfg.frame_skip
     # Double the size (nearest) so the small Atari screen is watchable; dims stay even for H.264.
     frames = [np.repeat(np.repeat(f, 2, axis=0), 2, axis=1) for f in frames]
     imageio.mimwrite(path, frames, fps=fps, codec="libx264", macro_block_size=1, quality=7)

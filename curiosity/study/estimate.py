@@ -75,7 +75,7 @@ def settings(cfg: Config) -> tuple:
     learning = cfg.agent.policy == PolicyKind.ppo
     values = (cfg.precision.value, cfg.scale.num_envs, cfg.scale.num_steps, cfg.agent.update_epochs,
               cfg.agent.num_minibatches)  # fmt: skip
-    return (cfg.env.kind, cfg.feat.kind.value if learning else "none", cfg.agent.name, *map(str, values))
+    return (cfg.env.kind, cfg.feat.kind if learning else "none", cfg.agent.name, *map(str, values))
 
 
 def job_cost(cfg: Config, uri: str, key: str, state: RunState) -> JobCost:

@@ -54,7 +54,7 @@ PARENT_FILE = "mlflow_parent_run_id"
 def describe(cfg: Config) -> str:
     from curiosity.envs import env_label
 
-    feat = cfg.feat.kind.value if cfg.agent.policy == PolicyKind.ppo else "none"
+    feat = cfg.feat.kind if cfg.agent.policy == PolicyKind.ppo else "none"
     text = f"env={env_label(cfg.env)} feat={feat} agent={cfg.agent.name} seed={cfg.seed} num_envs={cfg.scale.num_envs}"
     return text + (f" init_from={cfg.init_from}" if cfg.init_from else "")
 

@@ -17,15 +17,8 @@ import re
 
 from omegaconf import DictConfig, OmegaConf
 
-from curiosity.config import (
-    INIT_FROM,
-    Config,
-    ConfigError,
-    EnvConfig,
-    Feat,
-    PolicyKind,
-    ScaleConfig,
-)
+from curiosity.algo.features import kinds as feature_kinds
+from curiosity.config import INIT_FROM, Config, ConfigError, EnvConfig, PolicyKind, ScaleConfig
 from curiosity.envs import validate_env
 
 
@@ -189,8 +182,10 @@ def validate(cfg: DictConfig) -> Config:
         raise ConfigError(f"env_lumps={typed.env_lumps} must be between 1 and scale.num_envs={scale.num_envs}")
     if agent.update_epochs < 1:
         raise ConfigError(f"agent.update_epochs={agent.update_epochs} must be at least 1")
-    if typed.feat.layernorm and typed.feat.kind in (Feat.vae, Feat.pixels):
-        raise ConfigError(f"feat.layernorm=true works with feat=rf or feat=idf, not feat={typed.feat.kind.value}")
+    if typed.feat.kind not in feature_kinds():
+        raise ConfigError(f"unknown feat.kind={typed.feat.kind!r}; valid: {', '.join(feature_kinds())}")
+    if typed.feat.layernorm and typed.feat.kind in ("vae", "pixels"):
+        raise ConfigError(f"feat.layernorm=true works with feat=rf or feat=idf, not feat={typed.feat.kind}")
     if typed.init_from is not None:
         if typed.agent.policy != PolicyKind.ppo:
             raise ConfigError(f"init_from={typed.init_from!r} needs a learning agent, not agent={typed.agent.name}")
