@@ -35,7 +35,7 @@ register_configs()
 
 # The env workers are spawned processes, and spawn imports this module again in each of them: so
 # MLflow (with pandas and pyarrow) and torch load inside the functions below, never at the top, and a
-# worker holds its envs and little else (tests/test_envs.py: test_env_workers_stay_light).
+# worker holds its envs and little else (tests/envs/test_vector.py: test_env_workers_stay_light).
 
 log = logging.getLogger("curiosity")
 

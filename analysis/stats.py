@@ -89,7 +89,7 @@ def stratified_bootstrap_ci(
     `scores` maps game -> 1-D array of that game's run scores (its seeds), as rliable's
     StratifiedBootstrap does; the interval is the percentile interval of `size`. `statistic(x, axis=-1)`
     reduces each resample (a row). All resamples are drawn in one call, with the draws a loop of one
-    `rng.integers(0, n, n)` per game per resample would make, in its order (tests/test_analysis.py;
+    `rng.integers(0, n, n)` per game per resample would make, in its order (tests/analysis/test_stats.py;
     a resample's mean may differ from that loop's in the last bit: numpy sums a matrix's rows in
     another order).
     """

@@ -1,7 +1,7 @@
 """The run schema: what a run is called in MLflow and what it records there.
 
 The trainer, the tracking code, the sweep, the env families, the analysis and the benchmarks all
-name tags, metrics and artifacts through this module (tests/test_names.py), so the code that writes
+name tags, metrics and artifacts through this module (tests/test_schema.py), so the code that writes
 a run, the code that reads it and docs/schema.md (its tables generated from this file, each name's
 comment its meaning) cannot drift apart. It imports nothing heavier than the config.
 """
@@ -55,7 +55,7 @@ EXPERIMENT_TAGS = {"mlflow.experimentKind": "custom_model_development"}  # MLflo
 ALSO_IN_SWEEP_TAG = "also_in_sweep.{}"
 
 # -- metrics: each update's row of the curve, logged at step = agent steps so far -----------------
-# What learn() returns (curiosity/algo/ppo.py; tests/test_names.py checks it returns exactly these).
+# What learn() returns (curiosity/algo/ppo.py; tests/algo/test_ppo.py checks it returns exactly these).
 INT_REWARD_MEAN = "int/reward_mean"  # intrinsic reward (dynamics error) of this rollout, before normalisation
 INT_REWARD_STD = "int/reward_std"  # its standard deviation
 INT_NORM_STD = "int/norm_std"  # the running std the reward is divided by
@@ -130,7 +130,7 @@ VOLATILE_KEYS = (
 
 # Every key the run key hashed when this rule was introduced (v0.1: Atari, Mario, two-player Pong).
 # A key added since is hashed only when its value differs from its default, so adding an option
-# never re-keys (and so re-trains) the runs made before it. tests/test_config.py pins known keys.
+# never re-keys (and so re-trains) the runs made before it. tests/test_schema.py pins known keys.
 KEYED_SINCE_V1 = frozenset(
     [f"agent.{k}" for k in ("clip_coef", "ent_coef", "ext_coeff", "gae_lambda", "gamma", "int_coeff", "lr",
                             "name", "norm_adv", "norm_rew", "num_minibatches", "policy", "update_epochs",

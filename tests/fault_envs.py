@@ -1,6 +1,6 @@
 """An env family for fault tests: real Atari, with a NaN reward or a crash injected after some steps.
 
-Registered by the tests as families()['faulty_atari'] (see test_faults.py); in-process envs only
+Registered by the tests as families()['faulty_atari'] (see tests/run/conftest.py); in-process envs only
 (env_workers=0), so every env of the batch counts its own steps.
 """
 

@@ -1,6 +1,7 @@
-"""Every config option composes; bad input fails before training with the bad value and the valid choices."""
+"""curiosity/config.py: every option composes, and each option file only says what differs from the schema."""
 
-import dataclasses
+from __future__ import annotations
+
 import itertools
 import re
 import sys
@@ -9,17 +10,21 @@ import pytest
 from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
-from curiosity import schema
-from curiosity.config import AgentConfig, Config, ConfigError, FeatConfig, flatten, to_plain
+from curiosity.config import Config, FeatConfig, flatten, to_plain
 from curiosity.envs import config_classes
 from curiosity.envs.atari import AtariConfig
-from curiosity.schema import run_key
 from curiosity.study.validation import validate
-from tests.conftest import CONF, cli
+from tests.conftest import CONF
 
 ENVS = sorted(p.stem for p in (CONF / "env").glob("*.yaml"))
+
+
 FEATS = sorted(p.stem for p in (CONF / "feat").glob("*.yaml"))
+
+
 AGENTS = sorted(p.stem for p in (CONF / "agent").glob("*.yaml"))
+
+
 SCALES = sorted(p.stem for p in (CONF / "scale").glob("*.yaml"))
 
 
@@ -31,7 +36,7 @@ def test_options_exist():
 
 @pytest.mark.parametrize("env,feat", list(itertools.product(ENVS, FEATS)))
 def test_every_env_and_feat_composes_and_validates(compose_cfg, env, feat):
-    needs = {"gym": ["env.id=ALE/Pong-v5"]}.get(env, [])  # env=gym alone is refused (tests/test_maze.py)
+    needs = {"gym": ["env.id=ALE/Pong-v5"]}.get(env, [])  # env=gym alone is refused (tests/envs/test_gym_env.py)
     cfg = validate(compose_cfg([f"env={env}", f"feat={feat}", *needs]))
     assert isinstance(cfg, Config) and cfg.feat.kind == feat
 
@@ -119,162 +124,6 @@ def test_wrong_type_is_rejected(compose_cfg):
     assert "abc" in str(err.value.__cause__)
 
 
-def test_an_unknown_feature_space_lists_the_known_ones(compose_cfg):
-    with pytest.raises(ConfigError, match="unknown feat.kind='icm'; valid: idf, pixels, rf, vae"):
-        validate(compose_cfg(["feat.kind=icm"]))
-
-
 def test_unknown_key_is_rejected(compose_cfg):
     with pytest.raises(ConfigCompositionException, match="sed"):
         compose_cfg(["sed=1"])
-
-
-@pytest.mark.parametrize(
-    "override,key,valid",
-    [("+sed=1", "sed", "seed"), ("+feat.dimm=1", "feat.dimm", "dim"), ("+env.gmae=Pong", "env.gmae", "game")],
-)
-def test_plus_keys_that_slip_past_the_schema_are_caught(compose_cfg, override, key, valid):
-    cfg = compose_cfg([override])  # Hydra lets these through
-    with pytest.raises(ConfigError, match=f"unknown config key '{key}'") as err:
-        validate(cfg)
-    assert valid in str(err.value)
-
-
-def test_num_envs_must_divide_into_minibatches(compose_cfg):
-    with pytest.raises(ConfigError, match="scale.num_envs=100 is not divisible by agent.num_minibatches=8") as err:
-        validate(compose_cfg(["scale.num_envs=100"]))
-    assert "[1, 2, 4, 5, 10, 20, 25, 50, 100]" in str(err.value)
-
-
-@pytest.mark.parametrize(
-    "overrides,match",
-    [
-        (["env.game=Breakot"], "unknown Atari game env.game='Breakot'. Did you mean Breakout"),
-        (["scale.total_steps=10"], "less than one update"),
-        (["feat=vae", "feat.layernorm=true"], "feat.layernorm=true works with feat=rf or feat=idf"),
-        (["device=tpu"], "device='tpu'; valid: auto, cpu, cuda"),
-        (["scale.num_envs=0"], "scale.num_envs=0 must be a positive integer"),
-        (["env.sticky_actions=1.5"], r"env.sticky_actions=1.5 must be in \[0, 1\)"),
-        (["env_workers=1000"], r"env_workers=1000; valid: -1 \(one per core\), 0 \(in-process\) or a count up to "),
-        (["video.max_steps=-5"], r"video.max_steps=-5 must be >= 1 \(or video.enabled=false\)"),
-    ],
-)
-def test_inconsistent_values(compose_cfg, overrides, match):
-    with pytest.raises(ConfigError, match=match):
-        validate(compose_cfg(overrides))
-
-
-def test_run_key_ignores_volatile_keys_only(compose_cfg):
-    base = run_key(validate(compose_cfg(["scale=smoke"])))
-    assert base == run_key(validate(compose_cfg(["scale=smoke", "device=cpu", "env_workers=0", "threads=1"])))
-    assert base == run_key(validate(compose_cfg(["scale=smoke", "tracking.experiment=other", "checkpoint_minutes=3"])))
-    assert base != run_key(validate(compose_cfg(["scale=smoke", "seed=1"])))
-    assert base != run_key(validate(compose_cfg(["scale=smoke", "feat=idf"])))
-    assert base != run_key(validate(compose_cfg(["scale=smoke", "env.game=Pong"])))
-
-
-# Keys of runs made before the run-key rule froze its key set (v0.1). If one changes, every finished
-# run of an existing study would be trained again: register a new key's default instead (schema.py).
-# Those Atari runs stepped the Python path, which env.backend=python names now (schema.KEYED_UNLESS).
-PINNED_RUN_KEYS = {
-    ("scale=smoke", "env.backend=python"): "4cf1737292ec65f9",
-    ("env=mario", "feat=idf"): "2457ef80ddd891c6",
-    ("agent=random", "env.game=Seaquest", "scale=laptop", "env.backend=python"): "0ed085dc731792da",
-    ("env=pong2p", "feat=vae", "precision=bf16"): "0ddd8621a2b7b5c3",
-    # Each family's config lives in its module (curiosity/envs): moving it there keyed no run anew.
-    ("env=juggling",): "89b84f07b75a4484",
-    ("env=ant", "feat=idf"): "849cfb69c5bfe666",
-    ("env=maze", "feat=vae"): "8639a06c2f3a22f2",
-    ("env=gym", "env.id=CartPole-v1"): "b255eee69431bdec",
-    ("env=juggling", "feat=pixels", "agent=ext_int"): "97e78f1ab5323043",
-}
-
-
-@pytest.mark.parametrize("overrides,key", PINNED_RUN_KEYS.items())
-def test_run_keys_of_earlier_runs_never_change(compose_cfg, overrides, key):
-    assert run_key(validate(compose_cfg(list(overrides)))) == key
-
-
-def test_the_vector_env_keys_its_runs_anew_since_its_frames_differ(compose_cfg):
-    # Its frames are not the Python path's (docs/authors-code.md), so a run on it neither resumes
-    # nor skips a run of the other frames: auto and vector key apart from python, and from each other.
-    python = run_key(validate(compose_cfg(["scale=smoke", "env.backend=python"])))
-    keys = {run_key(validate(compose_cfg(["scale=smoke", *b]))) for b in ([], ["env.backend=vector"])}
-    assert python == PINNED_RUN_KEYS[("scale=smoke", "env.backend=python")] and python not in keys and len(keys) == 2
-
-
-def test_a_new_key_at_its_default_keeps_every_run_key(compose_cfg, monkeypatch):
-    """An option added later (here: a new PPO knob) re-keys a run only when it is set to a non-default value."""
-
-    @dataclasses.dataclass
-    class NewerAgentConfig(AgentConfig):
-        target_kl: float = 0.0  # an option a later version might add
-
-    pinned = ("scale=smoke", "env.backend=python")
-    cfg = validate(compose_cfg(list(pinned)))
-    newer = dataclasses.replace(cfg, agent=NewerAgentConfig(**dataclasses.asdict(cfg.agent)))
-    assert run_key(newer) == PINNED_RUN_KEYS[pinned]
-    changed = dataclasses.replace(newer, agent=dataclasses.replace(newer.agent, target_kl=0.02))
-    assert run_key(changed) != run_key(newer)
-    # A key of the frozen set is hashed even at its default, as before the rule, for old runs: the
-    # default seed is in the pinned key, and out of the frozen set the same config would key otherwise.
-    assert cfg.seed == 0 and "seed" in schema.KEYED_SINCE_V1
-    monkeypatch.setattr(schema, "KEYED_SINCE_V1", schema.KEYED_SINCE_V1 - {"seed"})
-    assert run_key(cfg) != PINNED_RUN_KEYS[pinned]
-
-
-def test_cli_reports_config_errors_cleanly(tmp_path, empty_store):
-    out = cli(["scale=smoke", "env.game=Breakot"], cwd=tmp_path, timeout=120)
-    assert out.returncode == 2
-    assert "unknown Atari game env.game='Breakot'" in out.stderr + out.stdout
-    assert "Traceback" not in out.stderr + out.stdout
-    assert not (tmp_path / "mlflow.db").exists()  # nothing was created or trained
-    out = cli(["scale=smoke", "feat=icm"], cwd=tmp_path, timeout=120)
-    assert out.returncode != 0 and "Could not find 'feat/icm'" in out.stderr
-
-
-# Numbers that look hostile but mean something (the schema's comments in curiosity/config.py say what).
-MEANINGFUL = {
-    "seed=0", "threads=0", "env_workers=-1", "env_workers=0",  # 0 threads: every core; -1 workers: one per core
-    "agent.ext_coeff=-1.0", "agent.int_coeff=-1.0",  # a reward to avoid (novelty aversion) is an experiment
-    "env.noop_max=0",  # no random no-ops at reset
-    "env.max_episode_steps=0",  # mario, pong2p, gym: no cap beyond the game's own end
-    "env.action_bins=0",  # gym: discrete actions as they are, no binning of a continuous space
-    "env.camera_yaw=-1.0", "env.camera_pitch=-1.0",  # degrees
-}  # fmt: skip
-FAMILY_BASES = {"atari": [], "mario": ["env=mario"], "pong2p": ["env=pong2p"], "maze": ["env=maze"],
-                "juggling": ["env=juggling"], "ant": ["env=ant"], "gym": ["env=gym", "env.id=CartPole-v1"]}  # fmt: skip
-
-
-def numeric_keys(node, prefix=""):
-    for key in node.keys():
-        value = node[key]
-        if hasattr(value, "keys"):
-            yield from numeric_keys(value, f"{prefix}{key}.")
-        elif isinstance(value, int | float) and not isinstance(value, bool):
-            yield f"{prefix}{key}", type(value)
-
-
-@pytest.mark.parametrize("family", sorted(FAMILY_BASES))
-def test_every_number_of_the_schema_refuses_what_cannot_work(compose_cfg, family):
-    """A sweep of the schema: NaN, infinity, -1 and 0 in every numeric key (the family's env keys, and for
-    atari every other key), each refused by name, unless it means something (MEANINGFUL)."""
-    from omegaconf import OmegaConf
-
-    base = compose_cfg(["scale=smoke", "video.enabled=true", *FAMILY_BASES[family]])
-    validate(base)  # the family's defaults themselves are good
-    accepted = []
-    for key, kind in numeric_keys(base):
-        if family != "atari" and not key.startswith("env."):
-            continue
-        for bad in (float("nan"), float("inf"), -1.0) if kind is float else (-1, 0):
-            cfg = base.copy()
-            OmegaConf.update(cfg, key, bad)
-            try:
-                validate(cfg)
-            except ConfigError as err:
-                assert key in str(err), (key, bad, str(err))
-                continue
-            if f"{key}={bad}" not in MEANINGFUL:
-                accepted.append(f"{key}={bad}")
-    assert not accepted, f"accepted without a word (refuse them in curiosity/study/validation.py): {accepted}"

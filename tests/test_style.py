@@ -1,4 +1,5 @@
-"""Habits the code keeps: formatted, linted, type-checked, short functions, no pointers outside the repo."""
+"""Habits the code keeps: formatted, linted, type-checked, short functions, a test file named after each
+module, no measurement in a comment, no pointers outside the repo."""
 
 import ast
 import io
@@ -61,6 +62,51 @@ def test_no_module_outside_the_tests_is_longer_than_a_few_screens():
 
 # A measurement lives in the data (benchmarks/results.jsonl) or the docs, never in a code comment,
 # where it goes stale unseen: no date, no "1.4x faster".
+# The modules whose tests are not in their own test file, and where they are instead.
+TESTED_ELSEWHERE = {
+    "run.py": "the entry point: every cli() run of the suite starts it (tests/conftest.py), its exit statuses "
+    "in tests/study/test_validation.py, tests/run/test_errors.py and tests/run/test_store.py",
+}
+
+
+def module_tests(module: Path) -> Path:
+    """Where a module's tests live: tests/ mirrors the package (curiosity/run/lease.py: tests/run/test_lease.py;
+    a package's own __init__.py: tests/<package>/test_<package>.py; analysis/__main__.py: test_main.py)."""
+    parts = list(module.relative_to(ROOT).with_suffix("").parts)
+    if parts[0] == "curiosity":
+        parts = parts[1:]
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+        return ROOT.joinpath("tests", *parts, f"test_{parts[-1]}.py")
+    name = "main" if parts[-1] == "__main__" else parts[-1]
+    return ROOT.joinpath("tests", *parts[:-1], f"test_{name}.py")
+
+
+def has_code(module: Path) -> bool:
+    return any(isinstance(n, ast.FunctionDef | ast.ClassDef) for n in ast.parse(module.read_text()).body)
+
+
+def test_every_module_has_its_test_file_or_says_where_it_is_tested():
+    modules = [p for p in python_files("curiosity", "analysis", "benchmarks") if p.name != "__init__.py" or has_code(p)]
+    assert ROOT / "curiosity" / "envs" / "__init__.py" in modules and ROOT / "curiosity" / "__init__.py" not in modules
+    untested = [str(p.relative_to(ROOT)) for p in modules if not module_tests(p).exists()]
+    untested += [name for name in TESTED_ELSEWHERE if not (ROOT / name).exists()]  # a listed module that is gone
+    assert not untested, f"no test file (or entry in TESTED_ELSEWHERE) for {untested}"
+    orphans = [str(t.relative_to(ROOT)) for t in (ROOT / "tests").glob("*/**/test_*.py")
+               if t.parent.name not in ("e2e", "services") and t not in {module_tests(m) for m in modules}]  # fmt: skip
+    assert not orphans, f"test files named after no module: {orphans}"
+
+
+def test_the_layout_rule_maps_modules_to_their_test_files():
+    assert module_tests(ROOT / "curiosity" / "run" / "lease.py") == ROOT / "tests" / "run" / "test_lease.py"
+    assert module_tests(ROOT / "curiosity" / "schema.py") == ROOT / "tests" / "test_schema.py"
+    assert module_tests(ROOT / "curiosity" / "algo" / "features" / "__init__.py") == (
+        ROOT / "tests" / "algo" / "features" / "test_features.py"
+    )
+    assert module_tests(ROOT / "analysis" / "__main__.py") == ROOT / "tests" / "analysis" / "test_main.py"
+    assert module_tests(ROOT / "benchmarks" / "roofline.py") == ROOT / "tests" / "benchmarks" / "test_roofline.py"
+
+
 MEASURED = re.compile(r"\b20\d\d-\d\d-\d\d\b|\b\d+(\.\d+)?(-\d+(\.\d+)?)?x (faster|slower)\b")
 
 

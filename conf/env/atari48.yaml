@@ -5,7 +5,7 @@
 # The paper names its 48 games only inside a figure. These are the 48 games that the Nature-DQN
 # suite (Mnih et al. 2015, 49 games) and the PPO suite (Schulman et al. 2017, 49 games) share: the
 # DQN list without Hero, which the PPO list replaces. This file is the one place the list lives;
-# atari8 and atari_sparse5 are subsets of it (tests/test_sweeps.py checks).
+# atari8 and atari_sparse5 are subsets of it (tests/study/test_configstore.py checks).
 defaults:
   - atari@env
   - _self_

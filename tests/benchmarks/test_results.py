@@ -1,0 +1,15 @@
+"""benchmarks/results.py: the benchmarks record where dry runs read, and RESULTS.md is generated from it."""
+
+from __future__ import annotations
+
+from curiosity.study.estimate import BENCHMARK_DATA, benchmark_rows
+from tests.conftest import ROOT
+
+
+def test_results_md_is_generated_from_the_data_the_estimate_reads(monkeypatch):
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    import results as recorded
+
+    assert recorded.DATA == BENCHMARK_DATA  # what the benchmarks record is what dry runs read
+    assert (ROOT / "benchmarks" / "RESULTS.md").read_text() == recorded.render(recorded.entries())  # not by hand
+    assert len(benchmark_rows()) == sum(len(run["rows"]) for run in recorded.entries()) > 0
