@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"{study.name}: no runs in {study.uri}{' match --filter' if args.filter else ' yet'}")
     paths = build(study, args.out, reps=args.reps, pdf=args.pdf)
     print(f"{study.name}: {len(study.runs)} runs ({len(study.finished())} finished) from {study.uri}")
-    for issue in study.issues:
+    for issue in paths["issues"]:
         print(f"  ! {issue}")
     for kind in ("tables", "figures", "report"):
         for path in paths[kind]:

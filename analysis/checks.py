@@ -12,7 +12,7 @@ import pandas as pd
 from mlflow.entities import Run
 
 from curiosity.process import alive
-from curiosity.schema import OVERRIDES_TAG, RETURN_METRIC, SWEEPER_PARAMS_TAG, VOLATILE_KEYS
+from curiosity.schema import EXT_RETURN_MEAN, OVERRIDES_TAG, SWEEPER_PARAMS_TAG, VOLATILE_KEYS
 
 # Group options on the command line map to these params (each option file sets them to its own name).
 GROUP_PARAMS = {"feat": "feat.kind", "agent": "agent.name", "scale": "scale.name"}
@@ -144,8 +144,8 @@ def stale(row, now: float | None = None) -> str | None:
     return None
 
 
-def check(runs: pd.DataFrame) -> list[str]:
-    """What a reader must know before trusting the tables: failed, stale or running cells; mixed settings."""
+def unfinished(runs: pd.DataFrame) -> list[str]:
+    """The runs left out for not having finished: stale (probably dead), still running, failed or killed."""
     issues = []
     for row in runs[runs.status != "FINISHED"].itertuples():
         dead = stale(row) if row.status == "RUNNING" else None
@@ -156,12 +156,20 @@ def check(runs: pd.DataFrame) -> list[str]:
         what = {"RUNNING": "still running", "FAILED": "failed", "KILLED": "killed"}.get(row.status, row.status)
         reason = f": {row.error}" if row.error else ""
         issues.append(f"{what}, left out: {row.run_name} ({row.run_id}){reason}")
+    return issues
+
+
+def mixed_settings(runs: pd.DataFrame) -> list[str]:
+    """The cells whose finished runs differ in a setting: kept apart (separate_settings), never averaged."""
     finished = runs[runs.status == "FINISHED"]
-    for (env, method), group in finished.groupby(["env", "method"]):
-        if group.setting.nunique() > 1:
-            differ = _differing_config(group)
-            issues.append(f"{env}/{method}: runs with different settings ({', '.join(differ)}) are kept apart")
-    for env, group in finished.groupby("env"):
+    return [f"{env}/{method}: runs with different settings ({', '.join(_differing_config(group))}) are kept apart"
+            for (env, method), group in finished.groupby(["env", "method"]) if group.setting.nunique() > 1]  # fmt: skip
+
+
+def unequal_budgets(runs: pd.DataFrame) -> list[str]:
+    """The games whose methods were trained for different budgets: compared at the shortest (tables.EQUAL_FRAMES)."""
+    issues = []
+    for env, group in runs[runs.status == "FINISHED"].groupby("env"):
         budgets = group.groupby("method").total_steps.first()
         if budgets.nunique() > 1:
             frames = int(budgets.min()) * int(group.frame_skip.iloc[0])
@@ -194,7 +202,7 @@ def separate_settings(runs: pd.DataFrame) -> pd.DataFrame:
 def silent_runs(runs: pd.DataFrame, curves: pd.DataFrame) -> list[str]:
     """The finished runs kept in the study that never finished an episode (no finite return anywhere)."""
     finished = runs[runs.status == "FINISHED"]
-    heard = set(curves[curves.metric == RETURN_METRIC].run_id)
+    heard = set(curves[curves.metric == EXT_RETURN_MEAN].run_id)
     silent = finished[~finished.run_id.isin(heard)]
     if silent.empty:
         return []
@@ -208,13 +216,13 @@ def drop_broken_runs(runs: pd.DataFrame, curves: pd.DataFrame) -> tuple[pd.DataF
     comparison's common frame grid short), or a return that ends in NaN (its final value is unknown)."""
     finite = curves.dropna(subset=["value"])
     last, points = finite.groupby("run_id").step.max(), finite.groupby("run_id").step.nunique()
-    returns = curves[curves.metric == RETURN_METRIC].sort_values("step")
+    returns = curves[curves.metric == EXT_RETURN_MEAN].sort_values("step")
     tail = returns.groupby("run_id").value.agg(lambda v: bool(v.notna().any() and pd.isna(v.iloc[-1])))
     dropped, issues = [], []
     for row in runs[runs.status == "FINISHED"].itertuples():
         end, n = last.get(row.run_id), int(points.get(row.run_id, 0))
         if tail.get(row.run_id, False):
-            issues.append(f"{RETURN_METRIC} ends in NaN, left out: {row.run_name} ({row.run_id})")
+            issues.append(f"{EXT_RETURN_MEAN} ends in NaN, left out: {row.run_name} ({row.run_id})")
         elif n <= 1:
             issues.append(f"curve of {n} point{'s' * (n != 1)}, left out: {row.run_name} ({row.run_id})")
         elif row.total_steps and end < row.total_steps:

@@ -23,7 +23,7 @@ from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from analysis.load import Study  # noqa: E402
 from analysis.stats import grid_of, iqm, mean_se, normalize, on_grid, stratified_bootstrap_ci  # noqa: E402
-from analysis.tables import RANDOM, RETURN, normalisation  # noqa: E402
+from analysis.tables import RANDOM, normalisation  # noqa: E402
 from curiosity.schema import (  # noqa: E402
     BOUNCES,
     DISPLACEMENT,
@@ -109,13 +109,13 @@ def _axes_style(ax, x: str, metric: str) -> None:
     ax.yaxis.set_major_locator(_InView(nbins=5))
 
 
-def _plot_mean(ax, grid: np.ndarray, mean: np.ndarray, se: np.ndarray, n: np.ndarray, label: str, style: dict):
+def _plot_mean(ax, grid: np.ndarray, mean: np.ndarray, se: np.ndarray, n: np.ndarray, label: str, style: dict) -> Any:
     """The mean with its band; markers when it has too few points to show as a line; the seed count
     written where it changes along x (a run that starts later, a NaN), and at the start when the
     curve starts on fewer seeds than it has later. Every grid starts at frame 0, before any run's
     first point: a curve merely starting is not a change."""
     few = np.isfinite(mean).sum() <= 2
-    ax.plot(grid, mean, label=label, lw=1.5, marker="o" if few else None, ms=4, **style)
+    [line] = ax.plot(grid, mean, label=label, lw=1.5, marker="o" if few else None, ms=4, **style)
     if np.isfinite(se).any():
         ax.fill_between(grid, mean - se, mean + se, color=style["color"], alpha=0.25, lw=0)
     marks = [i for i in np.flatnonzero(np.diff(n) != 0) + 1 if n[i - 1] > 0]
@@ -125,6 +125,7 @@ def _plot_mean(ax, grid: np.ndarray, mean: np.ndarray, se: np.ndarray, n: np.nda
     for i in marks:
         if n[i] > 0 and np.isfinite(mean[i]):
             ax.annotate(f"n={int(n[i])}", (grid[i], mean[i]), fontsize=6, color=style["color"])
+    return line
 
 
 def _seeds_label(method: str, counts: set[int]) -> str:
@@ -133,7 +134,9 @@ def _seeds_label(method: str, counts: set[int]) -> str:
     return f"{method} (n={low})" if low == high else f"{method} (n={low}-{high})"
 
 
-def panels(study: Study, metric: str = RETURN, methods: list[str] | None = None, points: int = 100, x: str = "frames"):
+def panels(
+    study: Study, metric: str = EXT_RETURN_MEAN, methods: list[str] | None = None, points: int = 100, x: str = "frames"
+):
     """Mean of `metric` over seeds vs `x` (frames, or grad_updates) with +-1 standard-error bands; a panel per env."""
     runs = study.finished()
     methods = _methods(study, methods)
@@ -146,6 +149,8 @@ def panels(study: Study, metric: str = RETURN, methods: list[str] | None = None,
     rows, cols = _grid(len(envs))
     fig, axes = plt.subplots(rows, cols, figsize=(3.4 * cols, 2.6 * rows), squeeze=False)
     styles = _styles(methods)
+    handles: dict[str, Any] = {}  # method -> its first line, for the figure's one legend
+    seeds: dict[str, set[int]] = {}  # method -> its run count on each panel it is drawn on
     for ax, env in zip(axes.flat, envs, strict=False):  # the grid may have spare axes
         for method in methods:
             ids = [i for i in study.cell(env, method) if i in drawn]
@@ -153,19 +158,13 @@ def panels(study: Study, metric: str = RETURN, methods: list[str] | None = None,
                 continue
             grid = grid_of(drawn, ids, points)
             mean, se, n = mean_se(on_grid(drawn, ids, grid))
-            label = f"{method} (n={len(ids)})"
-            _plot_mean(ax, grid / XSCALE.get(x, 1.0), mean, se, n, label, styles[method])
+            line = _plot_mean(ax, grid / XSCALE.get(x, 1.0), mean, se, n, f"{method} (n={len(ids)})", styles[method])
+            handles.setdefault(method, line)
+            seeds.setdefault(method, set()).add(len(ids))
         ax.set_title(env, fontsize=10)
         _axes_style(ax, x, metric)
     for ax in axes.flat[len(envs) :]:
         ax.set_visible(False)
-    handles: dict[str, Any] = {}
-    seeds: dict[str, set[int]] = {}
-    for ax in axes.flat[: len(envs)]:
-        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
-            method, count = label.rsplit(" (n=", 1)
-            handles.setdefault(method, handle)
-            seeds.setdefault(method, set()).add(int(count.rstrip(")")))
     by_label = {_seeds_label(method, seeds[method]): handle for method, handle in handles.items()}
     fig.legend(
         list(by_label.values()),
@@ -199,7 +198,7 @@ def _layout(fig, title: list[str], legend_rows: int) -> None:
                         wspace=0.6 / panel_w, hspace=0.8 / panel_h)  # fmt: skip
 
 
-def iqm_curves(study: Study, metric: str = RETURN, points: int = 40, reps: int = 500, seed: int = 0):
+def iqm_curves(study: Study, metric: str = EXT_RETURN_MEAN, points: int = 40, reps: int = 500, seed: int = 0):
     """IQM over games x seeds of the normalised score vs frames, with stratified-bootstrap 95% bands.
 
     Normalisation per game (0 = random agent, 1 = best method's mean final score); games without a

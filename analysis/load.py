@@ -21,7 +21,16 @@ from mlflow import MlflowClient
 from mlflow.entities import Run
 from mlflow.exceptions import MlflowException
 
-from analysis.checks import check, count_once, drop_broken_runs, missing_cells, separate_settings, silent_runs
+from analysis.checks import (
+    count_once,
+    drop_broken_runs,
+    missing_cells,
+    mixed_settings,
+    separate_settings,
+    silent_runs,
+    unequal_budgets,
+    unfinished,
+)
 from analysis.curves import load_curves
 from analysis.store import open_store, quoted
 from curiosity.schema import (
@@ -43,9 +52,6 @@ from curiosity.schema import (
     TrackingConfig,
     tracking_uri,
 )
-
-log = logging.getLogger(__name__)
-
 
 log = logging.getLogger(__name__)
 
@@ -215,8 +221,9 @@ def load_study(
     name = " + ".join(n for _, n, _ in resolved)
     parents = [p for _, _, p in resolved if p is not None]
     # A cell the filter leaves out is not missing: the grid is checked against the unfiltered runs.
-    issues = missing_cells(pd.DataFrame([run_row(r) for r in found], columns=None if found else list(RUN_COLUMNS)),
-                           parents)  # fmt: skip
+    missing = missing_cells(
+        pd.DataFrame([run_row(r) for r in found], columns=None if found else list(RUN_COLUMNS)), parents
+    )
     if filter_string:
         experiments = sorted({r.info.experiment_id for r in found})
         keep = (
@@ -226,7 +233,8 @@ def load_study(
         )
         found = [r for r in found if r.info.run_id in keep]
     runs = pd.DataFrame([run_row(r) for r in found], columns=None if found else list(RUN_COLUMNS))
-    issues = ([] if found else [f"no runs in {name}"]) + issues + check(runs)
+    issues = [] if found else [f"no runs in {name}"]
+    issues += missing + unfinished(runs) + mixed_settings(runs) + unequal_budgets(runs)
     runs = separate_settings(runs)
     curves_df = load_curves(client, [r for r in found if r.info.status == "FINISHED"], cache)
     # Broken runs leave first, so that of two copies of a cell the complete one is what counts.

@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 from mlflow import MlflowClient
 
-from analysis import paper, tables
+from analysis import paper, render, tables
 from analysis.figures import FIGURES
 from analysis.load import Study
 
@@ -29,47 +29,57 @@ def _table(out: Path, name: str, df: pd.DataFrame, md: str) -> tuple[str, str]:
     return name, md
 
 
-def build(study: Study, out: Path, reps: int = 2000, pdf: bool = False) -> dict[str, list[Path]]:
-    """Write the tables (CSV + Markdown), the figures (PNG, and PDF if asked) and report.md into `out`."""
+def build(study: Study, out: Path, reps: int = 2000, pdf: bool = False) -> dict[str, list]:
+    """Write the tables (CSV + Markdown), the figures (PNG, and PDF if asked) and report.md into `out`.
+
+    Returns the paths written, and `issues`: the study's own (load.py) then each table's notes on
+    what it left out, in the report's fixed order of tables, whatever ran before."""
     out.mkdir(parents=True, exist_ok=True)
     with _drawing(study, out, pdf) as drawn:
-        sections = _tables(study, out, reps)  # while the figures draw
+        sections, notes = _tables(study, out, reps)  # while the figures draw
         figures = [(spec.name, spec.caption) for spec, done in zip(FIGURES, drawn(), strict=True) if done]
-    (out / "report.md").write_text(_page(study, sections, figures, pdf))
+    issues = list(dict.fromkeys(study.issues + notes))
+    (out / "report.md").write_text(_page(study, issues, sections, figures, pdf))
     return {
         "tables": sorted(out.glob("*.csv")),
         "figures": sorted(out.glob("*.png")) + sorted(out.glob("*.pdf")),
         "report": [out / "report.md"],
+        "issues": issues,
     }
 
 
-def _tables(study: Study, out: Path, reps: int) -> list[tuple[str, str]]:
-    """Each table as CSV and Markdown in `out`; (name, Markdown) for the report page."""
+def _tables(study: Study, out: Path, reps: int) -> tuple[list[tuple[str, str]], list[str]]:
+    """Each table as CSV and Markdown in `out`; (name, Markdown) for the report page, and the tables' notes."""
     methods = set(study.finished().method)
     sections: list[tuple[str, str]] = []
+    notes: list[str] = []
     finals = tables.final_returns(study)
-    sections.append(_table(out, "final_returns", finals, tables.by_game_md(finals)))
+    sections.append(_table(out, "final_returns", finals, render.by_game_md(finals)))
     if tables.RANDOM in methods and methods - {tables.RANDOM}:
         wins = tables.win_rates(study)
-        md = tables.win_rates_md(wins) + _paper_win_rates(study, wins)
+        md = render.win_rates_md(wins) + _paper_win_rates(study, wins)
         sections.append(_table(out, "win_rates", wins, f"{tables.EQUAL_FRAMES}\n\n{md}"))
-        details = [tables.compare(study, m, tables.RANDOM) for m in sorted(methods - {tables.RANDOM})]
+        learners = sorted(methods - {tables.RANDOM})
+        details = [tables.compare(study, m, tables.RANDOM) for m in learners]
+        notes += [note for m in learners for note in tables.comparison_notes(study, m, tables.RANDOM)]
         pd.concat([d for d in details if not d.empty] or details[:1]).to_csv(out / "win_rates_by_game.csv", index=False)
         agg = tables.aggregate(study, reps=reps)
-        sections.append(_table(out, "iqm", agg, f"{tables.EQUAL_FRAMES}\n\n{tables.aggregate_md(agg)}"))
+        notes += tables.normalisation_notes(study)
+        sections.append(_table(out, "iqm", agg, f"{tables.EQUAL_FRAMES}\n\n{render.aggregate_md(agg)}"))
     if {"idf", "rf"} <= methods:
+        notes += tables.comparison_notes(study, "idf", "rf")
         h2h = tables.head_to_head(study, "idf", "rf")
         poi = tables.improvement(study, "idf", "rf")
         h2h["p_improvement"] = poi
-        md = tables.head_to_head_md(h2h) + f"\nProbability of improvement P(idf > rf) over games: {poi:.2f}\n"
+        md = render.head_to_head_md(h2h) + f"\nProbability of improvement P(idf > rf) over games: {poi:.2f}\n"
         md += (f"\nThe paper: IDF better than RF on {paper.IDF_BETTER_THAN_RF:.0%} of the games "
                f"({paper.WIN_RATES_BUDGET}); ours: {_budget(study)}.\n")  # fmt: skip
         sections.append(_table(out, "idf_vs_rf", h2h, f"{tables.EQUAL_FRAMES}\n\n{md}"))
     if any(tables.is_sparse_method(m) for m in methods):
         ext = tables.extrinsic_vs_intrinsic(study)
-        md = tables.by_game_md(ext, SPARSE_LABELS) + _paper_sparse(study, ext)
+        md = render.by_game_md(ext, SPARSE_LABELS) + _paper_sparse(study, ext)
         sections.append(_table(out, "extrinsic_vs_intrinsic", ext, f"{tables.EQUAL_FRAMES}\n\n{md}"))
-    return sections
+    return sections, notes
 
 
 @contextlib.contextmanager
@@ -129,7 +139,7 @@ def _paper_win_rates(study: Study, wins: pd.DataFrame) -> str:
     if not rows:
         return ""
     view = pd.DataFrame(rows, columns=["method", "paper: most of training", "ours", "paper: at the end", "ours"])
-    return f"\nThe paper ({paper.WIN_RATES_BUDGET}) beside ours ({_budget(study)}):\n\n" + tables.markdown(view)
+    return f"\nThe paper ({paper.WIN_RATES_BUDGET}) beside ours ({_budget(study)}):\n\n" + render.markdown(view)
 
 
 def _paper_sparse(study: Study, ext: pd.DataFrame) -> str:
@@ -137,10 +147,10 @@ def _paper_sparse(study: Study, ext: pd.DataFrame) -> str:
     if not games:
         return ""
     cells = pd.DataFrame(
-        [{"env": g, "method": f"{label} (paper)", "cell": tables.fmt(*paper.SPARSE[m].get(g, (np.nan,)))}
+        [{"env": g, "method": f"{label} (paper)", "cell": render.fmt(*paper.SPARSE[m].get(g, (np.nan,)))}
          for m, label in SPARSE_LABELS.items() for g in games]
     )  # fmt: skip
-    table = tables.by_game(cells, [f"{label} (paper)" for label in SPARSE_LABELS.values()], "cell")
+    table = render.by_game(cells, [f"{label} (paper)" for label in SPARSE_LABELS.values()], "cell")
     return f"\nThe paper ({paper.SPARSE_BUDGET}) beside ours ({_budget(study)}):\n\n" + table
 
 
@@ -153,14 +163,14 @@ TITLES = {
 }
 
 
-def _page(study: Study, sections, figures, pdf: bool) -> str:
+def _page(study: Study, issues: list[str], sections, figures, pdf: bool) -> str:
     runs = study.runs
     counts = ", ".join(f"{n} {s.lower()}" for s, n in runs.status.value_counts().items()) if len(runs) else "none"
     parents = ", ".join(f"`{p}`" for p in study.parent_run_ids)
     source = f"Source: `{study.uri}`" + (f", parent runs {parents}" if parents else "")
-    lines = [f"# {tables.escape(study.name)}", "", source, "",
+    lines = [f"# {render.escape(study.name)}", "", source, "",
              f"Runs: {len(runs)} ({counts}). Tables and figures use finished runs only.", ""]  # fmt: skip
-    lines += ["## Issues", ""] + ([f"- {tables.escape(i)}" for i in study.issues] or ["- none"]) + [""]
+    lines += ["## Issues", ""] + ([f"- {render.escape(i)}" for i in issues] or ["- none"]) + [""]
     for name, md in sections:
         lines += [f"## {TITLES.get(name, name)}", "", md, f"([{name}.csv]({name}.csv))", ""]
     for name, caption in figures:

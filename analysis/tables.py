@@ -1,4 +1,4 @@
-"""The paper's tables, as tidy numeric frames (CSV) with a Markdown rendering.
+"""The paper's tables, as tidy numeric frames (CSV); their Markdown is analysis/render.py.
 
 Final value of a run = the last point of its curve for the metric (by default `ext/return_mean`,
 the mean raw score of its last 100 episodes), i.e. at the end of its budget.
@@ -9,8 +9,6 @@ longer run's end set against a shorter run's.
 """
 
 from __future__ import annotations
-
-import re
 
 import numpy as np
 import pandas as pd
@@ -25,9 +23,8 @@ from analysis.stats import (
     probability_of_improvement,
     stratified_bootstrap_ci,
 )
-from curiosity.schema import RETURN_METRIC
+from curiosity.schema import EXT_RETURN_MEAN
 
-RETURN = RETURN_METRIC
 RANDOM = "random"
 EQUAL_FRAMES = (
     "Compared at equal frames: where the methods' budgets differ on a game, each method's value there "
@@ -35,7 +32,7 @@ EQUAL_FRAMES = (
 )
 
 
-def final_values(study: Study, metric: str = RETURN, at: dict[str, float] | None = None) -> pd.DataFrame:
+def final_values(study: Study, metric: str = EXT_RETURN_MEAN, at: dict[str, float] | None = None) -> pd.DataFrame:
     """One row per finished run: env, method, seed and the run's final value of `metric`; where `at`
     gives a game a frame budget, its value at that budget (its last point at or before it)."""
     sel = study.of_metric(metric)
@@ -47,7 +44,7 @@ def final_values(study: Study, metric: str = RETURN, at: dict[str, float] | None
     return runs.merge(last, left_on="run_id", right_index=True, how="inner")
 
 
-def budgets(study: Study, methods, metric: str = RETURN) -> dict[str, dict[str, float]]:
+def budgets(study: Study, methods, metric: str = EXT_RETURN_MEAN) -> dict[str, dict[str, float]]:
     """game -> method -> the frames its every run reached (the shortest of its runs' ends)."""
     runs = study.finished()
     runs = runs[runs.method.isin(list(methods))]
@@ -61,13 +58,13 @@ def budgets(study: Study, methods, metric: str = RETURN) -> dict[str, dict[str, 
     return out
 
 
-def equal_frames(study: Study, methods, metric: str = RETURN) -> dict[str, float]:
-    """game -> the frame budget these methods are compared at: the shortest of theirs (load.check lists
-    the games where budgets differ)."""
+def equal_frames(study: Study, methods, metric: str = EXT_RETURN_MEAN) -> dict[str, float]:
+    """game -> the frame budget these methods are compared at: the shortest of theirs
+    (checks.unequal_budgets lists the games where budgets differ)."""
     return {env: min(ends.values()) for env, ends in budgets(study, methods, metric).items()}
 
 
-def final_returns(study: Study, metric: str = RETURN, at: dict[str, float] | None = None) -> pd.DataFrame:
+def final_returns(study: Study, metric: str = EXT_RETURN_MEAN, at: dict[str, float] | None = None) -> pd.DataFrame:
     """Per game and method: mean, standard error and number of seeds of the final value (at `at`, if given)."""
     rows = []
     for (env, method), group in final_values(study, metric, at).groupby(["env", "method"]):
@@ -80,29 +77,33 @@ def _mean_curve(study: Study, env: str, method: str, metric: str, grid: np.ndarr
     return mean_se(on_grid(study.by_run(metric), study.cell(env, method), grid))[0]
 
 
-def compare(study: Study, a: str, b: str, metric: str = RETURN) -> pd.DataFrame:
+def _both_ran(study: Study, a: str, b: str) -> list[str]:
+    runs = study.finished()
+    return sorted(set(runs[runs.method == a].env) & set(runs[runs.method == b].env))
+
+
+def _mean_curves(study: Study, env: str, a: str, b: str, metric: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """a's and b's mean curves on the common frame grid of their runs on `env`, and where both are defined."""
+    grid = grid_of(study.by_run(metric), study.cell(env, a) + study.cell(env, b))
+    ca, cb = _mean_curve(study, env, a, metric, grid), _mean_curve(study, env, b, metric, grid)
+    return ca, cb, ~np.isnan(ca) & ~np.isnan(cb)
+
+
+def compare(study: Study, a: str, b: str, metric: str = EXT_RETURN_MEAN) -> pd.DataFrame:
     """Per game where both methods ran: is `a` better than `b` (by the mean over seeds)?
 
     `most`: the fraction of the common frame grid on which a's mean curve is above b's; a is better
     'for the majority of training' when that exceeds one half. `end`: a's mean value at the end of
     the shorter budget is above b's (EQUAL_FRAMES). Ties are not wins. A game where the two share no
-    grid point is left out (and listed in the study's issues): an undefined comparison is not a loss.
+    grid point is left out (`comparison_notes` says which): an undefined comparison is not a loss.
     """
-    runs = study.finished()
     at = equal_frames(study, [a, b], metric)
     finals = final_returns(study, metric, at).set_index(["env", "method"])
     rows = []
-    for env in sorted(set(runs[runs.method == a].env) & set(runs[runs.method == b].env)):
-        grid = grid_of(study.by_run(metric), study.cell(env, a) + study.cell(env, b))
-        ca, cb = _mean_curve(study, env, a, metric, grid), _mean_curve(study, env, b, metric, grid)
-        both = ~np.isnan(ca) & ~np.isnan(cb)
-        if len(grid) and not both.any():  # undefined, which is not a loss: the game leaves this comparison, said so
-            note = f"{env}: {a} and {b} share no point of the common frame grid; left out of {a} vs {b}"
-            if note not in study.issues:
-                study.issues.append(note)
-            continue
-        if (env, a) not in finals.index or (env, b) not in finals.index:
-            continue  # no episode finished in one of them: nothing to compare
+    for env in _both_ran(study, a, b):
+        ca, cb, both = _mean_curves(study, env, a, b, metric)
+        if not both.any() or (env, a) not in finals.index or (env, b) not in finals.index:
+            continue  # no common point, or no episode finished in one of them: nothing to compare
         most = float(np.mean(ca[both] > cb[both]))
         fa, fb = finals.loc[(env, a), "mean"], finals.loc[(env, b), "mean"]
         rows.append(
@@ -114,7 +115,17 @@ def compare(study: Study, a: str, b: str, metric: str = RETURN) -> pd.DataFrame:
     )
 
 
-def win_rates(study: Study, metric: str = RETURN) -> pd.DataFrame:
+def comparison_notes(study: Study, a: str, b: str, metric: str = EXT_RETURN_MEAN) -> list[str]:
+    """One line per game that `compare(study, a, b)` leaves out because the two share no point of its grid."""
+    notes = []
+    for env in _both_ran(study, a, b):
+        ca, _, both = _mean_curves(study, env, a, b, metric)
+        if len(ca) and not both.any():  # an empty grid: no episode finished, which final_returns shows
+            notes.append(f"{env}: {a} and {b} share no point of the common frame grid; left out of {a} vs {b}")
+    return notes
+
+
+def win_rates(study: Study, metric: str = EXT_RETURN_MEAN) -> pd.DataFrame:
     """For each method: on how many games it beats the random agent, under both of the paper's definitions."""
     methods = sorted(m for m in study.finished().method.unique() if m != RANDOM)
     rows = []
@@ -131,7 +142,7 @@ def win_rates(study: Study, metric: str = RETURN) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["method", "games", "wins_most", "win_rate_most", "wins_end", "win_rate_end"])
 
 
-def head_to_head(study: Study, a: str = "idf", b: str = "rf", metric: str = RETURN) -> pd.DataFrame:
+def head_to_head(study: Study, a: str = "idf", b: str = "rf", metric: str = EXT_RETURN_MEAN) -> pd.DataFrame:
     detail = compare(study, a, b, metric)
     if detail.empty:
         return pd.DataFrame(columns=["a", "b", "games", "wins_most", "win_rate_most", "wins_end", "win_rate_end"])
@@ -142,7 +153,7 @@ def head_to_head(study: Study, a: str = "idf", b: str = "rf", metric: str = RETU
     )  # fmt: skip
 
 
-def extrinsic_vs_intrinsic(study: Study, metric: str = RETURN) -> pd.DataFrame:
+def extrinsic_vs_intrinsic(study: Study, metric: str = EXT_RETURN_MEAN) -> pd.DataFrame:
     """The sparse-reward table: mean and standard error over seeds at the end, for extrinsic and ext_int
     (and their variants by setting, e.g. the maze's 'ext_int (feat.kind=idf)'), at equal frames."""
     methods = [m for m in study.finished().method.unique() if is_sparse_method(m)]
@@ -157,30 +168,38 @@ def is_sparse_method(method: str) -> bool:
 NORMALISED = "0 = the random agent, 1 = the best method's mean final score on that game"
 
 
-def normalisation(study: Study, metric: str = RETURN) -> dict[str, tuple[float, float]]:
+def normalisation(study: Study, metric: str = EXT_RETURN_MEAN) -> dict[str, tuple[float, float]]:
     """game -> (random's mean final score, the best method's), for the games a score can be normalised on.
 
     A game without a random run, or on which no method beats the random agent (random is the best,
     or the only method), has no 0-to-1 scale: it is left out of every normalised score, never mixed
-    in as raw game points, and listed in the study's issues.
+    in as raw game points (`normalisation_notes` says which).
     """
+    return {env: scale for env, scale in _scales(study, metric).items() if isinstance(scale, tuple)}
+
+
+def normalisation_notes(study: Study, metric: str = EXT_RETURN_MEAN) -> list[str]:
+    """One line per game that every normalised score leaves out, and why."""
+    return [f"{env}: {why}, so no normalised score; left out of the IQM"
+            for env, why in _scales(study, metric).items() if isinstance(why, str)]  # fmt: skip
+
+
+def _scales(study: Study, metric: str) -> dict[str, tuple[float, float] | str]:
+    """game -> its (random, best) scale, or why it has none."""
     at = equal_frames(study, study.finished().method.unique(), metric)
     means = final_values(study, metric, at).groupby(["env", "method"]).final.mean()
-    scales = {}
+    scales: dict[str, tuple[float, float] | str] = {}
     for env in sorted(means.index.get_level_values("env").unique()):
         if (env, RANDOM) not in means:
-            note = f"{env}: no random run, so no normalised score; left out of the IQM"
+            scales[env] = "no random run"
         elif means[env].max() <= means[(env, RANDOM)]:
-            note = f"{env}: no method beats the random agent, so no normalised score; left out of the IQM"
+            scales[env] = "no method beats the random agent"
         else:
             scales[env] = (float(means[(env, RANDOM)]), float(means[env].max()))
-            continue
-        if note not in study.issues:
-            study.issues.append(note)
     return scales
 
 
-def normalized_finals(study: Study, metric: str = RETURN) -> dict[str, dict[str, np.ndarray]]:
+def normalized_finals(study: Study, metric: str = EXT_RETURN_MEAN) -> dict[str, dict[str, np.ndarray]]:
     """method -> game -> the seeds' final scores, normalised per game (see `normalisation`)."""
     scales = normalisation(study, metric)
     at = equal_frames(study, study.finished().method.unique(), metric)
@@ -191,7 +210,7 @@ def normalized_finals(study: Study, metric: str = RETURN) -> dict[str, dict[str,
     return out
 
 
-def aggregate(study: Study, metric: str = RETURN, reps: int = 2000, seed: int = 0) -> pd.DataFrame:
+def aggregate(study: Study, metric: str = EXT_RETURN_MEAN, reps: int = 2000, seed: int = 0) -> pd.DataFrame:
     """IQM of normalised final scores over games x seeds, with a stratified-bootstrap 95% interval."""
     scores = normalized_finals(study, metric)
     rows = []
@@ -201,95 +220,8 @@ def aggregate(study: Study, metric: str = RETURN, reps: int = 2000, seed: int = 
     return pd.DataFrame(rows, columns=["method", "games", "iqm", "ci_low", "ci_high"])
 
 
-def improvement(study: Study, a: str = "idf", b: str = "rf", metric: str = RETURN) -> float:
+def improvement(study: Study, a: str = "idf", b: str = "rf", metric: str = EXT_RETURN_MEAN) -> float:
     """P(a > b) over the games both ran, on final scores at equal frames (normalisation does not change it)."""
     finals = final_values(study, metric, equal_frames(study, [a, b], metric))
     per = {m: {env: g.final.values for env, g in finals[finals.method == m].groupby("env")} for m in (a, b)}
     return probability_of_improvement(per[a], per[b])
-
-
-# -- rendering ----------------------------------------------------------------------------------------
-
-
-def fmt(mean: float, se: float | None = None) -> str:
-    if mean is None or np.isnan(mean):
-        return "–"
-    text = f"{mean:.2f}"
-    return text if se is None or np.isnan(se) else f"{text} ± {se:.2f}"
-
-
-# Characters that would change how a cell renders (a `|` ends the cell; `*`, `_`, `[`, `<`, `$`, ...
-# start emphasis, links, HTML or math): backslash-escaped, so a game or method name shows as spelled.
-MARKDOWN_SPECIAL = re.compile(r"([\\`*_\[\]<>|~&$])")
-GAMES_AS_COLUMNS = 8  # up to this many games a row per method; beyond, a row per game (the paper's appendix)
-
-
-def escape(text) -> str:
-    """`text` as Markdown shows it verbatim, on one line."""
-    return MARKDOWN_SPECIAL.sub(r"\\\1", " ".join(str(text).split()))
-
-
-def markdown(df: pd.DataFrame) -> str:
-    """A GitHub-flavoured Markdown table, every header and cell escaped (no extra dependency)."""
-    if df.empty:
-        return "_(no data)_\n"
-    cols = [escape(c) for c in df.columns]
-    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
-    lines += ["| " + " | ".join(escape(v) for v in row) + " |" for row in df.itertuples(index=False)]
-    return "\n".join(lines) + "\n"
-
-
-def by_game(cells: pd.DataFrame, rows: list[str], value: str) -> str:
-    """Long (env, method, `value`) rows as a table: a row per method (in the order of `rows`) and a
-    column per game, or past GAMES_AS_COLUMNS games a row per game and a column per method, so that
-    no line grows with the number of games."""
-    if cells.empty:
-        return markdown(cells)
-    if cells.env.nunique() <= GAMES_AS_COLUMNS:
-        wide = cells.pivot(index="method", columns="env", values=value).reindex(rows)
-        return markdown(wide.fillna("–").reset_index())
-    tall = cells.pivot(index="env", columns="method", values=value).reindex(columns=rows)
-    return markdown(tall.fillna("–").reset_index().rename(columns={"env": "game"}))
-
-
-def pct(wins: int, games: int) -> str:
-    return f"{wins}/{games} ({100.0 * wins / games:.0f}%)" if games else "–"
-
-
-def win_rates_md(df: pd.DataFrame) -> str:
-    view = pd.DataFrame(
-        {"method": df.method,
-         "beats random for most of training": [pct(w, g) for w, g in zip(df.wins_most, df.games, strict=True)],
-         "beats random at the end": [pct(w, g) for w, g in zip(df.wins_end, df.games, strict=True)]}
-    )  # fmt: skip
-    return markdown(view)
-
-
-def head_to_head_md(df: pd.DataFrame) -> str:
-    view = pd.DataFrame(
-        {"comparison": [f"{a} vs {b}" for a, b in zip(df.a, df.b, strict=True)],
-         "better for most of training": [pct(w, g) for w, g in zip(df.wins_most, df.games, strict=True)],
-         "better at the end": [pct(w, g) for w, g in zip(df.wins_end, df.games, strict=True)]}
-    )  # fmt: skip
-    return markdown(view)
-
-
-def by_game_md(df: pd.DataFrame, labels: dict[str, str] | None = None) -> str:
-    """'mean ± se' per method and game (methods as rows: the paper's layout for the sparse table)."""
-    if df.empty:
-        return markdown(df)
-    label = (labels or {}).get
-    cells = df.assign(cell=[fmt(m, s) for m, s in zip(df["mean"], df.se, strict=True)],
-                      method=[label(m, m) for m in df.method])  # fmt: skip
-    return by_game(cells, [label(m, m) for m in sorted(set(df.method))], "cell")
-
-
-def aggregate_md(df: pd.DataFrame) -> str:
-    view = pd.DataFrame(
-        {"method": df.method, "games": df.games,
-         "IQM (normalised)": [f"{p:.2f} [{lo:.2f}, {hi:.2f}]"
-                              for p, lo, hi in zip(df.iqm, df.ci_low, df.ci_high, strict=True)]}
-    )  # fmt: skip
-    note = (f"Normalised: {NORMALISED}. Games without a random run, or where no method beats it, are "
-            "left out (listed under Issues).\n\n")  # fmt: skip
-    return note + markdown(view)

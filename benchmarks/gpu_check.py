@@ -9,7 +9,7 @@
    sampling noise would give another trajectory, so a comparison of free runs says nothing). Each
    update's intrinsic reward, losses and returns, and the weights after the last update, must agree
    within the bf16 check's tolerance: 2 % mean relative difference.
-2. Throughput: benchmarks/throughput.py's table for rf and idf at 128 envs x 128 steps with env_lumps
+2. Throughput: benchmarks/throughput.py's table for rf and idf at 128 envs x 128 steps with env_groups
    1 and 2, and end to end as a fraction of env-only stepping (target >= 0.70 on a GPU). On a GPU the
    table is also appended to benchmarks/RESULTS.md, where dry runs find per-GPU speeds.
 Exits 1 when a lockstep comparison is out of tolerance.
@@ -134,7 +134,7 @@ def report(cli, device: str, check, settings: dict, runs: list[dict], rows: list
         "",
         f"## 2. Throughput: {results.heading(settings)}",
         "",
-        results.table(rows, lumps=True),
+        results.table(rows, groups=True),
         "",
         f"Target on a GPU: end to end >= {TARGET_OF_ENV_ONLY:.2f} of env-only stepping; "
         + (f"{len(below)} of {len(rows)} rows below it" if below else "every row meets it")
@@ -158,7 +158,8 @@ def main() -> None:
     big = not cli.quick
     args = argparse.Namespace(
         env="atari", game="Breakout", level="1-1", device=device, threads=cores, workers=cores, tf32=False,
-        lumps=1, minibatches=8 if big else 4, epochs=3 if big else 1, storage=False, numerics=False, backend="auto",
+        env_groups=1, minibatches=8 if big else 4, epochs=3 if big else 1, storage=False, numerics=False,
+        backend="auto",
     )  # fmt: skip
     sizes = {"num_envs": 32, "num_steps": 128, "updates": 3} if big else {"num_envs": 8, "num_steps": 16, "updates": 2}
     check = argparse.Namespace(**vars(args), **sizes)
@@ -168,15 +169,15 @@ def main() -> None:
     passed = all(r["worst"] <= TOLERANCE for r in runs)
 
     rows = []
-    for lumps in (1, 2):
+    for groups in (1, 2):
         table = {"num_envs": 128, "num_steps": 128, "updates": 2, "feats": "rf,idf", "precision": cli.precision}
         tiny = {"num_envs": 8, "num_steps": 16, "updates": 1, "feats": "rf", "precision": "fp32"}
-        bench = argparse.Namespace(**vars(args) | {"lumps": lumps} | (table if big else tiny))
-        rows += throughput.measure_each(bench, lumps=True)
+        bench = argparse.Namespace(**vars(args) | {"env_groups": groups} | (table if big else tiny))
+        rows += throughput.measure_each(bench, groups=True)
     info = results.machine(device)
 
     settings = {"label": "Breakout", "num_envs": bench.num_envs, "num_steps": bench.num_steps, "epochs": bench.epochs,
-                "minibatches": bench.minibatches, "threads": cores, "workers": cores, "lumps": 1, "device": device,
+                "minibatches": bench.minibatches, "threads": cores, "workers": cores, "env_groups": 1, "device": device,
                 "tf32": False, "malloc": process.MALLOC}  # fmt: skip
     text = report(cli, device, check, settings, runs, rows, info)
     cli.out.parent.mkdir(parents=True, exist_ok=True)

@@ -44,17 +44,17 @@ def machine(device: str) -> dict:
             "torch": torch.__version__, "python": platform.python_version()}  # fmt: skip
 
 
-def table(rows: list[dict], lumps: bool = False) -> str:
-    """The benchmark's table; `lumps` adds a first column with each row's env_lumps."""
+def table(rows: list[dict], groups: bool = False) -> str:
+    """The benchmark's table; `groups` adds a first column with each row's env_groups."""
     head = (
         "| feat | precision | backend | end-to-end SPS | ceiling SPS | ratio | env | policy | reward | optimisation "
         "| env-only SPS | of env-only | peak RSS MB |"
     )
-    lines = [("| lumps " if lumps else "") + head, "|" + "---|" * (13 + lumps)]
+    lines = [("| env groups " if groups else "") + head, "|" + "---|" * (13 + groups)]
     for r in rows:
         p = r["parts_s"]
         lines.append(
-            (f"| {r['lumps']} " if lumps else "")
+            (f"| {r['env_groups']} " if groups else "")
             # rows recorded before env.backend all stepped the Python path
             + f"| {r['feat']} | {r['precision']} | {r.get('backend', 'python')} | {r['e2e_sps']:.0f} | "
             f"{r['ceiling_sps']:.0f} | {r['ratio']:.2f} | "
@@ -66,11 +66,11 @@ def table(rows: list[dict], lumps: bool = False) -> str:
 
 def heading(s: dict) -> str:
     """A run's settings as one line: what its section in RESULTS.md is titled."""
-    lumps = f" x {s['lumps']} lumps" if s["lumps"] > 1 else ""
+    groups = f" x {s['env_groups']} env groups" if s["env_groups"] > 1 else ""
     tf32 = ", TF32 allowed" if s["tf32"] else ""
     malloc = f", malloc {s['malloc']}" if s["malloc"] else ""  # the first runs did not record it
     return (f"{s['label']}, {s['num_envs']} envs x {s['num_steps']} steps, {s['epochs']} epochs x "
-            f"{s['minibatches']} minibatches, {s['threads']} torch threads, {s['workers']} env workers{lumps}, "
+            f"{s['minibatches']} minibatches, {s['threads']} torch threads, {s['workers']} env workers{groups}, "
             f"device {s['device']}{tf32}{malloc}")  # fmt: skip
 
 
@@ -81,7 +81,7 @@ def section(entry: dict) -> str:
              f"Python {m['python']}.  ", f"Command: `{entry['command']}`  "]  # fmt: skip
     if entry["note"]:
         lines.append(f"Note: {entry['note']}")
-    lines += ["", table(entry["rows"], lumps=any("lumps" in r for r in entry["rows"]))]
+    lines += ["", table(entry["rows"], groups=any("env_groups" in r for r in entry["rows"]))]
     lines += [line for extra in entry["extra"] for line in ("", extra)]
     return "\n".join(lines)
 

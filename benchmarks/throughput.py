@@ -106,9 +106,9 @@ def measure(args) -> dict:
     env_cfg = env_config(args, args.backend)
     cfg = AgentConfig(update_epochs=args.epochs, num_minibatches=args.minibatches)
     batch = args.num_envs * args.num_steps
-    lumps = [make_vec_env(env_cfg, [int(s) for s in part], args.workers)
-             for part in np.array_split(np.arange(args.num_envs), args.lumps)]  # fmt: skip
-    venv = lumps[0]
+    groups = [make_vec_env(env_cfg, [int(s) for s in part], args.workers)
+             for part in np.array_split(np.arange(args.num_envs), args.env_groups)]  # fmt: skip
+    venv = groups[0]
     try:
         mean, std = random_agent_obs_stats(env_cfg, 500, 0)
         agent = Agent(venv.observation_shape, venv.action_heads, FeatConfig(kind=args.feat), mean, std,
@@ -116,7 +116,7 @@ def measure(args) -> dict:
         optimizer = make_optimizer(agent, cfg.lr)
         norm = RewardNormalizer(cfg.gamma)
         rng = np.random.default_rng(0)
-        collector = RolloutCollector(lumps, args.num_steps, device)
+        collector = RolloutCollector(groups, args.num_steps, device)
 
         def sync():
             if device.type == "cuda":
@@ -130,27 +130,27 @@ def measure(args) -> dict:
             learn(agent, optimizer, norm, rollout, cfg, rng)
         sync()
         e2e = batch * args.updates / (time.perf_counter() - start)
-        parts = time_parts(args, lumps, agent, sync)
+        parts = time_parts(args, groups, agent, sync)
         # learn() times its own two phases (its .item() calls synchronise a GPU before each reading).
         metrics = learn(agent, optimizer, norm, rollout, cfg, rng)
         parts["reward"], parts["optimisation"] = metrics[PERF_REWARD_S], metrics[PERF_UPDATE_S]
 
         ceiling = batch / sum(parts.values())
-        pids = [os.getpid(), *(p.pid for lump in lumps for p in lump._procs)]
+        pids = [os.getpid(), *(p.pid for group in groups for p in group._procs)]
         memory = peak_rss_mb(pids)
         gpu_mb = torch.cuda.max_memory_allocated() / 2**20 if device.type == "cuda" else 0.0
     finally:
-        for lump in lumps:
-            lump.close()
+        for group in groups:
+            group.close()
     return {
         "feat": args.feat, "precision": args.precision, "e2e_sps": e2e, "ceiling_sps": ceiling,
         "ratio": e2e / ceiling, "parts_s": parts, "peak_rss_mb": memory, "peak_gpu_mb": gpu_mb,
-        "env_only_sps": batch / parts["env"], "lumps": args.lumps,
+        "env_only_sps": batch / parts["env"], "env_groups": args.env_groups,
         "backend": "vector" if isinstance(venv, AtariVecEnv) else "python",
     }  # fmt: skip
 
 
-def time_parts(args, lumps, agent, sync) -> dict[str, float]:
+def time_parts(args, groups, agent, sync) -> dict[str, float]:
     """Seconds of one rollout's env steps alone (random actions) and of its policy passes alone."""
     import numpy as np
     import torch
@@ -159,14 +159,14 @@ def time_parts(args, lumps, agent, sync) -> dict[str, float]:
     actions = np.random.default_rng(1)
     start = time.perf_counter()
     for _ in range(args.num_steps):
-        for lump in lumps:
-            lump.step_async(actions.integers(0, lump.num_actions, lump.num_envs))
-        for lump in lumps:
-            lump.step_wait()
+        for group in groups:
+            group.step_async(actions.integers(0, group.num_actions, group.num_envs))
+        for group in groups:
+            group.step_wait()
     parts["env"] = time.perf_counter() - start
 
     device = next(agent.parameters()).device
-    obs = torch.from_numpy(np.concatenate([lump.obs for lump in lumps])).to(device)
+    obs = torch.from_numpy(np.concatenate([group.obs for group in groups])).to(device)
     with torch.no_grad():
         sync()
         start = time.perf_counter()
@@ -196,7 +196,7 @@ def parse_args() -> argparse.Namespace:
                         help="env worker processes (the vector env's threads)")  # fmt: skip
     parser.add_argument("--backend", default="auto", help="Atari's env.backend: auto, vector or python; several "
                         "(comma-separated) give a row each")  # fmt: skip
-    parser.add_argument("--lumps", type=int, default=1, help="env lumps stepped in turn (env_lumps)")
+    parser.add_argument("--env-groups", type=int, default=1, help="env groups stepped in turn (env_groups)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--tf32", action="store_true", help="allow TF32 on GPUs (tf32=true; off as in training)")
     parser.add_argument("--storage", action="store_true", help="also allocate one rollout at 2048 envs x 128 steps")
@@ -222,8 +222,9 @@ def main() -> None:
     rows = measure_each(args)
     info = machine(args.device)
     settings = {"label": env_label(args), "num_envs": args.num_envs, "num_steps": args.num_steps, "epochs": args.epochs,
-                "minibatches": args.minibatches, "threads": args.threads, "workers": args.workers, "lumps": args.lumps,
-                "device": args.device, "tf32": args.tf32, "malloc": process.MALLOC}  # fmt: skip
+                "minibatches": args.minibatches, "threads": args.threads, "workers": args.workers,
+                "env_groups": args.env_groups, "device": args.device, "tf32": args.tf32,
+                "malloc": process.MALLOC}  # fmt: skip
     extra = []
     if args.storage:
         s = storage()
@@ -244,11 +245,11 @@ def main() -> None:
         print(f"\nrecorded in {DATA} (and {RESULTS}, generated from it)")
 
 
-def measure_each(args, lumps: bool = False) -> list[dict]:
+def measure_each(args, groups: bool = False) -> list[dict]:
     """One child process per (feat, precision), so each row's peak memory is its own."""
     rows = []
     settings = ["--env", args.env, "--game", args.game, "--level", args.level, "--device", args.device]
-    for name in ("num_envs", "num_steps", "epochs", "minibatches", "updates", "threads", "workers", "lumps"):
+    for name in ("num_envs", "num_steps", "epochs", "minibatches", "updates", "threads", "workers", "env_groups"):
         settings += [f"--{name.replace('_', '-')}", str(getattr(args, name))]
     feats, precisions = args.feats.split(","), args.precision.split(",")
     runs = [(f, p, b) for b in args.backend.split(",") for f in feats for p in precisions]
@@ -260,7 +261,7 @@ def measure_each(args, lumps: bool = False) -> list[dict]:
         if line is None:
             raise SystemExit(f"{feat}/{precision}/{backend} failed:\n{out.stderr[-3000:]}")
         rows.append(json.loads(line[len("RESULT ") :]))
-        print(table(rows[-1:], lumps).splitlines()[-1], flush=True)  # each row as it comes: hours at paper settings
+        print(table(rows[-1:], groups).splitlines()[-1], flush=True)  # each row as it comes: hours at paper settings
     return rows
 
 

@@ -125,7 +125,7 @@ class Config:
     # Processes stepping the envs (threads, on Atari's vector env); -1: one per core (at most num_envs);
     # 0: in-process
     env_workers: int = -1
-    env_lumps: int = 1  # groups of envs stepped in turn, so inference overlaps emulation (reference nlumps)
+    env_groups: int = 1  # groups of envs stepped in turn, so inference overlaps emulation (reference nlumps)
     # Start from another run's weights: a run id, a checkpoint file (.pt), or <env key>:<value>, the
     # finished run with this run's config but that env value (env.level:1-1: pre-trained on level 1-1).
     init_from: str | None = None

@@ -91,7 +91,6 @@ EXT_RETURN_RECENT = "ext/return_recent"  # mean raw score of the episodes that e
 EXT_RETURN_BEST = "ext/return_best"  # best raw episode score so far
 EXT_LENGTH_MEAN = "ext/length_mean"  # mean length, in agent steps, of the last 100 episodes
 EXT_EPISODES = "ext/episodes"  # episodes finished so far
-RETURN_METRIC = EXT_RETURN_MEAN
 # An env family's episode extras (info["episode_extra"] at an episode's end), logged as env/<extra>:
 # a list-valued one as the size of its union over the run, a number as its mean over the last 100 episodes.
 # Only these are logged (EPISODE_EXTRAS): an episode's record carries other keys too (the env's index).
@@ -125,7 +124,7 @@ VIDEO_ARTIFACT = "video/agent.mp4"  # gameplay of the trained agent at the end (
 # Keys that change how a run executes or where it is recorded, never what it learns: they stay out
 # of the run key, so the same experiment resumes on another device or with another worker count.
 VOLATILE_KEYS = (
-    "tracking", "video", "device", "threads", "env_workers", "env_lumps", "checkpoint_minutes", "progress", "dry_run"
+    "tracking", "video", "device", "threads", "env_workers", "env_groups", "checkpoint_minutes", "progress", "dry_run"
 )  # fmt: skip
 
 # Every key the run key hashed when this rule was introduced (v0.1: Atari, Mario, two-player Pong).

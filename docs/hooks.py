@@ -27,7 +27,7 @@ def rows(section: str) -> list[tuple[list[str], str]]:
             continue
         name, value = node.targets[0], node.value
         if not (isinstance(name, ast.Name) and isinstance(value, ast.Constant) and isinstance(value.value, str)):
-            continue  # an alias (RETURN_METRIC = EXT_RETURN_MEAN), a tuple, a dict
+            continue  # an alias (NAME = OTHER_NAME), a tuple, a dict
         if section == "tags" and not name.id.endswith("_TAG"):
             continue
         if value.value.endswith("{}"):

@@ -17,7 +17,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 
-from curiosity import process
+from curiosity import process, schema
 from curiosity.study.configstore import register_configs
 from tests.zygote import Forked, Zygote, under_coverage
 
@@ -177,6 +177,15 @@ def run_sweep(name, *overrides, cwd, env=None):
     out = cli(["-cd", str(ROOT / "sweeps"), "-cn", name, *overrides], cwd=cwd, timeout=900, env=env)
     assert out.returncode == 0, out.stderr[-3000:]
     return re.search(r"sweep (\S+): MLflow parent run", out.stderr + out.stdout).group(1)
+
+
+METRIC_PREFIXES = ("int/", "ext/", "loss/", "ppo/", "perf/", "feat/")
+
+
+def unnamed_metrics(run) -> set[str]:
+    """The metrics of an MLflow run that curiosity/schema.py does not name: none, for a run of any family."""
+    named = {v for k, v in vars(schema).items() if k.isupper() and isinstance(v, str) and v.startswith(METRIC_PREFIXES)}
+    return set(run.data.metrics) - named - {schema.env_metric(extra) for extra in schema.EPISODE_EXTRAS}
 
 
 # -- scheduling and the suite's budget -------------------------------------------------------------------

@@ -29,6 +29,10 @@ EXTRAS = {schema.VISITED_ROOMS, schema.LEVELS, schema.SUCCESS, schema.ROOMS_PER_
           schema.BOUNCES, schema.BALLS_LOST, schema.DISTANCE, schema.DISPLACEMENT}  # fmt: skip
 
 
+def test_the_name_check_knows_every_episode_extra_the_trainer_logs():
+    assert set(schema.EPISODE_EXTRAS) == EXTRAS
+
+
 def constants() -> dict[str, str]:
     """value -> name of each string constant of the schema."""
     return {v: k for k, v in vars(schema).items() if k.isupper() and isinstance(v, str)}

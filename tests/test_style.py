@@ -60,8 +60,6 @@ def test_no_module_outside_the_tests_is_longer_than_a_few_screens():
     assert not long, long
 
 
-# A measurement lives in the data (benchmarks/results.jsonl) or the docs, never in a code comment,
-# where it goes stale unseen: no date, no "1.4x faster".
 # The modules whose tests are not in their own test file, and where they are instead.
 TESTED_ELSEWHERE = {
     "run.py": "the entry point: every cli() run of the suite starts it (tests/conftest.py), its exit statuses "
@@ -107,7 +105,14 @@ def test_the_layout_rule_maps_modules_to_their_test_files():
     assert module_tests(ROOT / "benchmarks" / "roofline.py") == ROOT / "tests" / "benchmarks" / "test_roofline.py"
 
 
-MEASURED = re.compile(r"\b20\d\d-\d\d-\d\d\b|\b\d+(\.\d+)?(-\d+(\.\d+)?)?x (faster|slower)\b")
+# A measurement lives in the data (benchmarks/results.jsonl) or the dated history (docs/measurements.md),
+# never in a code comment, where it goes stale unseen: no date, no "1.4x faster", no speed.
+MEASURED = re.compile(
+    r"\b20\d\d-\d\d-\d\d\b"  # a date
+    r"|\b\d+(\.\d+)?x\b[^.;\n]{0,40}?\b(faster|slower|quicker|speed-?up)\b"  # "1.4x (fp32) and 1.5x (bf16) faster"
+    r"|\b(faster|slower|speed-?up) (of|by) \d"  # "a speed-up of 1.4"
+    r"|\b\d+(\.\d+)? ?(SPS|steps/s)\b"  # a measured speed
+)
 
 
 def comments_and_docstrings(source: str) -> list[tuple[int, str]]:
@@ -131,6 +136,9 @@ def test_no_measurement_in_a_code_comment():
 def test_the_measurement_check_sees_one():
     source = '"""Fast."""\n\n\ndef f():\n    """1.10x faster on CPU."""\n    return 1  # measured 2026-12-15\n'
     assert [line for line, text in comments_and_docstrings(source) if MEASURED.search(text)] == [6, 5]
+    found = ["1.4x (fp32) and 1.5x (bf16) faster on CPU", "a speed-up of 1.4 here", "runs at 431 SPS", "20 steps/s"]
+    assert all(MEASURED.search(text) for text in found)
+    assert not any(MEASURED.search(t) for t in ["a 3x3 grid of rooms", "at most 4x the memory", "steps per second"])
 
 
 # Each layer of the package imports only the layers below it; the analysis reads runs through the schema alone.

@@ -120,22 +120,22 @@ class Rollout:
 
 
 class RolloutCollector:
-    """Steps the envs with the current policy. The envs may come in lumps (the reference's nlumps):
-    while one lump steps in its worker processes, the policy runs on the next lump's observations,
+    """Steps the envs with the current policy. The envs may come in groups (the reference's nlumps):
+    while one group steps in its worker processes, the policy runs on the next group's observations,
     which hides inference (on a GPU: the transfer too) behind emulation. Lumps change when data is
     collected, never what."""
 
     def __init__(self, envs: VecEnv | list[VecEnv], num_steps: int, device: torch.device):
-        self.lumps = list(envs) if isinstance(envs, (list, tuple)) else [envs]
+        self.groups = list(envs) if isinstance(envs, (list, tuple)) else [envs]
         bounds = [0]
-        for lump in self.lumps:
-            bounds.append(bounds[-1] + lump.num_envs)
+        for group in self.groups:
+            bounds.append(bounds[-1] + group.num_envs)
         self.slices = [slice(lo, hi) for lo, hi in itertools.pairwise(bounds)]
         self.num_envs = bounds[-1]
-        self.observation_shape = self.lumps[0].observation_shape
+        self.observation_shape = self.groups[0].observation_shape
         self.num_steps = num_steps
         self.device = device
-        self.next_obs = torch.cat([torch.from_numpy(lump.reset().copy()) for lump in self.lumps]).to(device)
+        self.next_obs = torch.cat([torch.from_numpy(group.reset().copy()) for group in self.groups]).to(device)
 
     @torch.no_grad()
     def collect(self, agent) -> Rollout:
@@ -158,7 +158,7 @@ class RolloutCollector:
                 logits, value = agent.policy(agent.normalise(self.next_obs[envs]))
             logits = logits.float()
             action = agent.heads.sample(logits)
-            self.lumps[i].step_async(action.cpu().numpy())
+            self.groups[i].step_async(action.cpu().numpy())
             actions[envs, t] = action
             logp[envs, t] = agent.heads.log_prob(logits, action)
             values[envs, t] = value.float()
@@ -167,7 +167,7 @@ class RolloutCollector:
             nonlocal env_seconds
             envs = self.slices[i]
             start = time.perf_counter()
-            next_obs, reward, done, finished = self.lumps[i].step_wait()
+            next_obs, reward, done, finished = self.groups[i].step_wait()
             env_seconds += time.perf_counter() - start
             self.next_obs[envs] = torch.from_numpy(next_obs).to(dev)
             frames[envs, t + k] = self.next_obs[envs, -1]
@@ -179,11 +179,11 @@ class RolloutCollector:
             episodes.extend({**ep, "env": ep["env"] + envs.start} for ep in finished)
 
         for t in range(t_max):
-            for i in range(len(self.lumps)):
+            for i in range(len(self.groups)):
                 if t > 0:
                     receive(i, t - 1)
                 act(i, t)
-        for i in range(len(self.lumps)):
+        for i in range(len(self.groups)):
             receive(i, t_max - 1)
         with agent.autocast():
             _, last_values = agent.policy(agent.normalise(self.next_obs))

@@ -177,12 +177,12 @@ def run_loop(cfg: Config, state: TrainingState, tracker: Tracker, device: torch.
     batch = cfg.scale.num_envs * cfg.scale.num_steps
     num_updates = math.ceil(cfg.scale.total_steps / batch)
     seeds = env_seeds(cfg.seed, state.update, cfg.scale.num_envs)
-    lumps = [make_vec_env(cfg.env, [int(s) for s in part], cfg.env_workers)
-             for part in np.array_split(seeds, cfg.env_lumps)]  # fmt: skip
+    env_groups = [make_vec_env(cfg.env, [int(s) for s in part], cfg.env_workers)
+             for part in np.array_split(seeds, cfg.env_groups)]  # fmt: skip
     saver = Saver(tracker, state, cfg)
     bar = progress_bar(cfg, state.update * batch, num_updates * batch)
     try:
-        collector = RolloutCollector(lumps, cfg.scale.num_steps, device)
+        collector = RolloutCollector(env_groups, cfg.scale.num_steps, device)
         for update in range(state.update + 1, num_updates + 1):
             start = time.perf_counter()
             rollout = collector.collect(state.agent)
@@ -212,7 +212,7 @@ def run_loop(cfg: Config, state: TrainingState, tracker: Tracker, device: torch.
         raise
     finally:
         bar.close()
-        for envs in lumps:
+        for envs in env_groups:
             envs.close()
 
 

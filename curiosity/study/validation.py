@@ -18,6 +18,7 @@ import re
 from omegaconf import DictConfig, OmegaConf
 
 from curiosity.algo.features import kinds as feature_kinds
+from curiosity.algo.features import space_class
 from curiosity.config import INIT_FROM, Config, ConfigError, EnvConfig, PolicyKind, ScaleConfig
 from curiosity.envs import validate_env
 
@@ -178,14 +179,15 @@ def validate(cfg: DictConfig) -> Config:
             f"scale.total_steps={scale.total_steps} is less than one update "
             f"(num_envs*num_steps = {scale.num_envs * scale.num_steps})"
         )
-    if not 1 <= typed.env_lumps <= scale.num_envs:
-        raise ConfigError(f"env_lumps={typed.env_lumps} must be between 1 and scale.num_envs={scale.num_envs}")
+    if not 1 <= typed.env_groups <= scale.num_envs:
+        raise ConfigError(f"env_groups={typed.env_groups} must be between 1 and scale.num_envs={scale.num_envs}")
     if agent.update_epochs < 1:
         raise ConfigError(f"agent.update_epochs={agent.update_epochs} must be at least 1")
     if typed.feat.kind not in feature_kinds():
         raise ConfigError(f"unknown feat.kind={typed.feat.kind!r}; valid: {', '.join(feature_kinds())}")
-    if typed.feat.layernorm and typed.feat.kind in ("vae", "pixels"):
-        raise ConfigError(f"feat.layernorm=true works with feat=rf or feat=idf, not feat={typed.feat.kind}")
+    if typed.feat.layernorm and not space_class(typed.feat.kind).takes_layernorm:  # loads torch: only when asked
+        takes = [kind for kind in feature_kinds() if space_class(kind).takes_layernorm]
+        raise ConfigError(f"feat.layernorm=true works with feat={' or feat='.join(takes)}, not feat={typed.feat.kind}")
     if typed.init_from is not None:
         if typed.agent.policy != PolicyKind.ppo:
             raise ConfigError(f"init_from={typed.init_from!r} needs a learning agent, not agent={typed.agent.name}")

@@ -93,15 +93,15 @@ def test_2048_envs_storage_is_within_1_2x_of_the_unique_frames():
 
 def test_lumps_collect_the_same_stacks_in_env_order():
     make = functools.partial(stacked_counting_env)
-    lumps = [
+    groups = [
         Recording(VecEnv(make, seeds=[0, 1, 2], num_workers=0)),
         Recording(VecEnv(make, seeds=[3, 4], num_workers=0)),
     ]
-    collector = RolloutCollector(lumps, 20, torch.device("cpu"))
+    collector = RolloutCollector(groups, 20, torch.device("cpu"))
     torch.manual_seed(0)
     rollout = collector.collect(RandomAgent(3))
-    expected = np.concatenate([np.stack(lump.seen[:21], axis=1) for lump in lumps])
+    expected = np.concatenate([np.stack(group.seen[:21], axis=1) for group in groups])
     np.testing.assert_array_equal(rollout.stacks().numpy(), expected)
-    assert {ep["env"] for ep in rollout.episodes} == {0, 1, 2, 3, 4}  # the second lump's envs are 3 and 4
-    for lump in lumps:
-        lump.venv.close()
+    assert {ep["env"] for ep in rollout.episodes} == {0, 1, 2, 3, 4}  # the second group's envs are 3 and 4
+    for group in groups:
+        group.venv.close()

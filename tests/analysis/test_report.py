@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 from mlflow import MlflowClient
 
+from analysis import tables
 from analysis.load import load_study
 from analysis.report import build, log_to_parents
 from tests.analysis.tracked import make_parent
@@ -39,3 +40,23 @@ def test_report_and_logging_to_the_parent_run(study_store, tmp_path):
     assert log_to_parents(study, tmp_path / "report") == [parent.info.run_id]
     logged = {a.path for a in MlflowClient(uri).list_artifacts(parent.info.run_id, "analysis")}
     assert {"analysis/report.md", "analysis/win_rates.csv", "analysis/returns.png"} <= logged
+
+
+@pytest.mark.xdist_group("analysis")
+def test_the_issues_are_the_studys_then_each_tables_whichever_table_ran_before(study_store, tmp_path):
+    uri, parent = study_store
+    fresh = load_study(parent.info.run_id, uri)
+    own = list(fresh.issues)
+    first = build(fresh, tmp_path / "first", reps=20)["issues"]
+    used = load_study(parent.info.run_id, uri)
+    tables.normalized_finals(used)  # tables run before the report, in another order
+    tables.win_rates(used)
+    assert used.issues == own  # no table adds to the study's own issues
+    assert build(used, tmp_path / "second", reps=20)["issues"] == first
+    notes = [
+        "Breakout: no method beats the random agent, so no normalised score; left out of the IQM",
+        "Seaquest: no random run, so no normalised score; left out of the IQM",
+    ]
+    assert first == own + notes
+    page = (tmp_path / "first" / "report.md").read_text()
+    assert all(f"- {note}" in page for note in notes)

@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis import tables
+from analysis import render, tables
 from analysis.load import load_study
 from analysis.report import build
-from tests.analysis.public import MARKDOWN, ODD_GAMES, odd_study, public_run, rendered_tables, sweep_parent
+from tests.analysis.public import public_run, sweep_parent
 
 
 @pytest.mark.xdist_group("analysis")
@@ -58,7 +58,7 @@ def test_extrinsic_vs_intrinsic_table(study_store):
     ext = tables.extrinsic_vs_intrinsic(load_study(parent.info.run_id, uri)).set_index("method")
     assert ext.loc["extrinsic", ["mean", "se"]].tolist() == pytest.approx([15.0, 5.0])
     assert ext.loc["ext_int", ["mean", "se"]].tolist() == pytest.approx([30.5, 0.5])
-    md = tables.by_game_md(ext.reset_index(), {"extrinsic": "Ext only", "ext_int": "Ext + Int"})
+    md = render.by_game_md(ext.reset_index(), {"extrinsic": "Ext only", "ext_int": "Ext + Int"})
     assert "| Ext only | 15.00 ± 5.00 |" in md and "| Ext + Int | 30.50 ± 0.50 |" in md
 
 
@@ -73,8 +73,10 @@ def test_iqm_of_normalised_finals(study_store):
     # Breakout: random (5) is the best method, so there is no 0-to-1 scale; Seaquest has no random run.
     # Both are left out and said so, never mixed in as raw points.
     assert "Breakout" not in scores["rf"] and "Seaquest" not in scores.get("extrinsic", {})
-    assert "Breakout: no method beats the random agent, so no normalised score; left out of the IQM" in study.issues
-    assert "Seaquest: no random run, so no normalised score; left out of the IQM" in study.issues
+    assert tables.normalisation_notes(study) == [
+        "Breakout: no method beats the random agent, so no normalised score; left out of the IQM",
+        "Seaquest: no random run, so no normalised score; left out of the IQM",
+    ]
     agg = tables.aggregate(study, reps=200).set_index("method")
     assert agg.loc["rf", "games"] == 1 and agg.loc["rf", "iqm"] == pytest.approx(np.mean([1 / 6, 0.5]))
     assert agg.loc["rf", "ci_low"] <= agg.loc["rf", "iqm"] <= agg.loc["rf", "ci_high"]
@@ -90,7 +92,12 @@ def test_methods_that_share_no_grid_point_are_left_out_of_the_comparison_not_cou
     study = load_study(parent.info.run_id, store)
     wins = tables.win_rates(study).set_index("method")
     assert wins.loc["rf", "games"] == 1 and wins.loc["rf", "wins_most"] == 1 and wins.loc["rf", "wins_end"] == 1
-    assert "Breakout: rf and random share no point of the common frame grid; left out of rf vs random" in study.issues
+    assert tables.comparison_notes(study, "rf", "random") == [
+        "Breakout: rf and random share no point of the common frame grid; left out of rf vs random"
+    ]
+    assert tables.comparison_notes(study, "random", "rf") == [
+        "Breakout: random and rf share no point of the common frame grid; left out of random vs rf"
+    ]
 
 
 def test_a_game_with_only_random_runs_is_never_mixed_into_normalised_scores(client, store):
@@ -102,12 +109,13 @@ def test_a_game_with_only_random_runs_is_never_mixed_into_normalised_scores(clie
     scores = tables.normalized_finals(study)
     assert {m: sorted(games) for m, games in scores.items()} == {"random": ["Pong"], "rf": ["Pong"]}
     assert scores["rf"]["Pong"].tolist() == [1.0] and scores["random"]["Pong"].tolist() == [0.0]
-    assert "Breakout: no method beats the random agent, so no normalised score; left out of the IQM" in study.issues
+    assert "Breakout: no method beats the random agent, so no normalised score; left out of the IQM" in (
+        tables.normalisation_notes(study)
+    )
     assert tables.aggregate(study, reps=50).set_index("method").loc["rf", "iqm"] == pytest.approx(1.0)
 
 
 def test_methods_with_different_budgets_are_compared_at_the_shorter_one(client, store, tmp_path):
-    from analysis.report import build
 
     parent = sweep_parent(client, params={"env.game": "Pong"}, overrides="feat=rf,idf seed=0 agent=curiosity,random")
     steps = [10_000, 20_000, 30_000, 40_000]  # rf and idf: 160 k frames; random: 80 k
@@ -124,7 +132,9 @@ def test_methods_with_different_budgets_are_compared_at_the_shorter_one(client, 
     wins = tables.win_rates(study).set_index("method")
     assert (wins.loc["rf", "games"], wins.loc["rf", "wins_end"]) == (1, 0)
     assert tables.normalized_finals(study) == {}  # at 80 k frames random (100) is the best: no 0-to-1 scale
-    assert "Pong: no method beats the random agent, so no normalised score; left out of the IQM" in study.issues
+    assert tables.normalisation_notes(study) == [
+        "Pong: no method beats the random agent, so no normalised score; left out of the IQM"
+    ]
     # idf (to 120 k frames) against rf (to 160 k): both at 120 k, where idf has 150 and rf 110.
     h2h = tables.compare(study, "idf", "rf").set_index("env").loc["Pong"]
     assert (h2h.final_a, h2h.final_b, h2h.frames) == (150.0, 110.0, 120_000)
@@ -138,29 +148,3 @@ def test_methods_with_different_budgets_are_compared_at_the_shorter_one(client, 
     build(study, tmp_path / "out", reps=20)
     page = (tmp_path / "out" / "report.md").read_text()
     assert page.count(tables.EQUAL_FRAMES) == 3  # above the win rates, the IQM and IDF vs RF
-
-
-def test_every_table_renders_each_name_as_spelled_and_many_games_as_rows(client, store, tmp_path):
-    games = [*ODD_GAMES, "G9", "G10", "G11", "G12"]
-    parent = odd_study(client, games)
-    build(load_study(parent.info.run_id, store), tmp_path / "out", reps=20)
-    out = tmp_path / "out"
-    [finals] = rendered_tables((out / "final_returns.md").read_text())
-    assert finals[0] == ["game", "idf", "random", "rf"]
-    assert sorted(row[0] for row in finals[1:]) == sorted(games) and {len(row) for row in finals} == {4}
-    assert dict((row[0], row[3]) for row in finals[1:])["Pong|2"] == "3.00"
-    page = (out / "report.md").read_text()
-    for table in rendered_tables(page):
-        assert len({len(row) for row in table}) == 1, table  # no cell split by a name's `|`
-    rows = [line for name in ("final_returns", "win_rates", "iqm", "idf_vs_rf")
-            for line in (out / f"{name}.md").read_text().splitlines() if line.startswith("|")]  # fmt: skip
-    assert max(map(len, rows)) < 100  # a row per game: no line grows with the number of games
-    assert MARKDOWN.parse(page)[1].content == parent.data.tags["sweep"]
-
-
-def test_a_few_games_are_columns_and_their_names_render_as_spelled(client, store, tmp_path):
-    parent = odd_study(client, ODD_GAMES[:3])
-    build(load_study(parent.info.run_id, store), tmp_path / "out", reps=20)
-    [finals] = rendered_tables((tmp_path / "out" / "final_returns.md").read_text())
-    assert finals[0] == ["method", *sorted(ODD_GAMES[:3])]
-    assert [row[0] for row in finals[1:]] == ["idf", "random", "rf"]

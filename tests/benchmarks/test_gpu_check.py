@@ -28,7 +28,7 @@ def test_gpu_check_quick_runs_on_cpu_and_writes_one_results_file(tmp_path):
     lockstep = [line for line in text.splitlines() if re.match(r"\| (rf|idf) \| (fp32|bf16) \| \d \|", line)]
     assert len(lockstep) == 4  # rf x fp32, bf16 x 2 updates (the full check adds idf)
     rows = [line for line in text.splitlines() if re.match(r"\| [12] \| rf \| fp32 \|", line)]
-    assert [row.split("|")[1].strip() for row in rows] == ["1", "2"]  # env_lumps 1 and 2
+    assert [row.split("|")[1].strip() for row in rows] == ["1", "2"]  # env_groups 1 and 2
     assert "of env-only" in text
 
 

@@ -11,7 +11,7 @@ from tests.benchmarks.scripts import load_script
 def test_bf16_intrinsic_rewards_and_losses_match_fp32(feat, monkeypatch):
     # The tolerance stated in docs/performance.md: every quantity within 2% (mean relative difference) and
     # intrinsic rewards correlated above 0.999 with their fp32 values. A quarter of `--numerics`'s
-    # batch (8 envs x 32 steps): on a CPU without bf16 kernels bf16 is 18x slower (docs/performance.md).
+    # batch (8 envs x 32 steps): a CPU without bf16 kernels emulates them, slowly (docs/performance.md).
     from curiosity.envs.atari import AtariConfig
 
     result = load_script("numerics", monkeypatch).numerics(AtariConfig(game="Breakout"), [feat], 2, 8, 32)[feat]

@@ -11,7 +11,7 @@ from curiosity.run.trainer import train
 from curiosity.schema import run_key
 from curiosity.study.configstore import paper_envs
 from curiosity.study.validation import validate
-from tests.conftest import ROOT, cli, compose_config, run_sweep
+from tests.conftest import ROOT, cli, compose_config, run_sweep, unnamed_metrics
 
 SHORT = ["scale=smoke", "env.max_episode_steps=10", "progress=false"]
 
@@ -32,6 +32,7 @@ def test_juggling_and_ant_runs_finish_into_mlflow_with_their_metrics_and_a_video
     assert jug["env/bounces"] == jug["ext/return_mean"]  # the extrinsic return counts bounces
     assert {"env/distance", "env/displacement", "ext/length_mean"} <= set(walk) and walk["loss/aux"] > 0
     for run in runs.values():
+        assert not unnamed_metrics(run)
         [mp4] = client.list_artifacts(run.info.run_id, "video")
         assert mp4.path == "video/agent.mp4" and mp4.file_size > 1000
 

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import pytest
+from mlflow import MlflowClient
 
 from analysis import figures
 from analysis.load import load_study
-from tests.conftest import run_sweep
+from tests.conftest import run_sweep, unnamed_metrics
 
 # The sweep files' paper settings at smoke scale, two PPO epochs (plumbing: the figures, not the learning).
 SMOKE = ["scale=smoke", "seed=0", "env.max_episode_steps=20", "progress=false", "hydra/launcher=basic",
@@ -40,3 +41,11 @@ def test_mario_and_pong_sweeps_run_and_their_figures_regenerate(tmp_path, store)
     fig = figures.panels(pong, "ext/length_mean")
     assert [a.get_title() for a in fig.axes if a.get_visible()] == ["Pong2P"]
     assert pong.finished().iloc[0]["ext/length_mean"] == pytest.approx(21.0)  # capped at 20 (+1) steps
+    client = MlflowClient(store)
+    runs = [
+        r
+        for r in client.search_runs([e.experiment_id for e in client.search_experiments()])
+        if "env_family" in r.data.tags
+    ]  # the trained runs, not the sweeps' parents
+    assert {r.data.tags["env_family"] for r in runs} == {"mario", "pong2p"}
+    assert not [unnamed_metrics(r) for r in runs if unnamed_metrics(r)]

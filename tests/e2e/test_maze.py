@@ -10,7 +10,7 @@ from analysis.__main__ import main as analysis_main
 from analysis.load import load_study
 from curiosity.run.trainer import train
 from curiosity.study.validation import validate
-from tests.conftest import run_sweep
+from tests.conftest import run_sweep, unnamed_metrics
 
 SMOKE = ["scale=smoke", "seed=0", "env.max_episode_steps=40", "progress=false", "hydra/launcher=basic",
          "scale.num_envs=4", "scale.num_steps=32", "scale.total_steps=256", "agent.num_minibatches=2",
@@ -32,6 +32,7 @@ def test_maze_runs_with_and_without_the_tv_finish_into_mlflow_with_the_maze_metr
     runs = client.search_runs([client.get_experiment_by_name("curiosity").experiment_id])
     by_env = {r.data.tags["env"]: r for r in runs}
     assert sorted(by_env) == ["Maze", "MazeTV"] and all(r.info.status == "FINISHED" for r in runs)
+    assert not [unnamed_metrics(r) for r in runs if unnamed_metrics(r)]
     tv = by_env["MazeTV"].data.metrics
     assert tv["env/success"] == 0.0 and tv["env/rooms_per_episode"] >= 1 and tv["env/tv_presses"] > 0
     assert "env/tv_presses" not in by_env["Maze"].data.metrics

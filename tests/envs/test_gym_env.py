@@ -5,11 +5,14 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+from mlflow import MlflowClient
 
 from curiosity.config import ConfigError
 from curiosity.envs import env_fn, validate_env
 from curiosity.envs.gym_env import GymConfig
+from curiosity.run.trainer import train
 from curiosity.study.validation import validate
+from tests.conftest import PLUMBING, unnamed_metrics
 
 
 @pytest.mark.parametrize(
@@ -86,3 +89,14 @@ class VectorOnly(gym.Env):
     metadata = {"render_modes": ["ansi"]}
     observation_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
     action_space = gym.spaces.Discrete(2)
+
+
+@pytest.mark.slow
+def test_a_run_on_a_gymnasium_env_by_id_logs_only_metrics_the_schema_names(compose_cfg, store):
+    args = ["env=gym", "env.id=CartPole-v1", "scale=smoke", *PLUMBING, "env_workers=0", "threads=1", "progress=false"]
+    assert train(validate(compose_cfg(args))) == "finished"
+    client = MlflowClient(store)
+    [run] = client.search_runs([client.get_experiment_by_name("curiosity").experiment_id])
+    assert (run.data.tags["env_family"], run.data.tags["env"]) == ("gym", "CartPole-v1")
+    assert {"ext/return_mean", "ext/episodes", "perf/sps"} <= set(run.data.metrics)  # CartPole's episodes are short
+    assert not unnamed_metrics(run)

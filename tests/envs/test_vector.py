@@ -54,7 +54,7 @@ def test_vec_env_reports_worker_errors():
 
 def test_env_workers_stay_light():
     """Spawn runs the parent's main module again in every env worker, as `__mp_main__`; for run.py
-    that must not load the trainer's heavy libraries (129 MB more per 64-env worker when it did)."""
+    that must not load the trainer's heavy libraries (each worker would hold them all)."""
     heavy = ("torch", "mlflow", "pandas", "pyarrow")
     probe = (
         "import runpy, sys; runpy.run_path('run.py', run_name='__mp_main__'); "

@@ -9,6 +9,7 @@ from mlflow import MlflowClient
 from curiosity.config import ConfigError
 from curiosity.run.trainer import train
 from curiosity.study.validation import validate
+from tests.conftest import unnamed_metrics
 
 
 def smoke(compose_cfg, *extra):
@@ -26,6 +27,7 @@ def test_fine_tuning_starts_from_the_pretrained_weights_and_keeps_training(compo
     [pre] = client.search_runs([exp], "tags.env = 'Mario-1-1'")
     [fine] = client.search_runs([exp], "tags.env = 'Mario-1-2'")
     assert fine.data.tags["init_from_run"] == pre.info.run_id
+    assert not unnamed_metrics(pre) and not unnamed_metrics(fine)
 
     def agent_state(run):
         path = client.download_artifacts(run.info.run_id, run.data.tags["checkpoint"], str(tmp_path))

@@ -20,7 +20,7 @@ from curiosity.run.store import prepare_experiment
 from curiosity.run.trainer import train
 from curiosity.schema import PARENT_RUN_ENV
 from curiosity.study.validation import validate
-from tests.conftest import PLUMBING, PLUMBING_ENVS, cli, compose_config, copy_of_new_store
+from tests.conftest import PLUMBING, PLUMBING_ENVS, cli, compose_config, copy_of_new_store, unnamed_metrics
 
 pytestmark = pytest.mark.xdist_group("train")  # the module's fixtures train once, on one worker
 slow = pytest.mark.slow
@@ -122,6 +122,7 @@ def assert_a_finished_smoke_run(client, run, env, feat, seed, tmp_path, num_envs
     assert len(run.data.tags["run_key"]) == 16
     assert run.data.tags["malloc"] in CHOICES
     assert EXPECTED_METRICS <= set(run.data.metrics)
+    assert not unnamed_metrics(run)  # every metric is one the schema names: no env/env
     assert [m.step for m in client.get_metric_history(run.info.run_id, "perf/sps")] == [128, 256]
     assert run.data.params["feat.kind"] == feat and run.data.params["scale.num_envs"] == str(num_envs)
     artifacts = {a.path for a in client.list_artifacts(run.info.run_id)}

@@ -32,7 +32,7 @@ def _benchmark_run(when, device, cores, gpu, malloc, rows):
         "minibatches": 8,
         "threads": cores,
         "workers": cores,
-        "lumps": 1,
+        "env_groups": 1,
         "device": device,
         "tf32": False,
         "malloc": malloc,

@@ -7,6 +7,7 @@ import pytest
 from mlflow import MlflowClient
 
 from curiosity.config import ConfigError
+from curiosity.envs import families
 from curiosity.run.trainer import train
 from curiosity.study.validation import validate
 from tests.conftest import ROOT, cli
@@ -39,7 +40,7 @@ def test_num_envs_must_divide_into_minibatches(compose_cfg):
     [
         (["env.game=Breakot"], "unknown Atari game env.game='Breakot'. Did you mean Breakout"),
         (["scale.total_steps=10"], "less than one update"),
-        (["feat=vae", "feat.layernorm=true"], "feat.layernorm=true works with feat=rf or feat=idf"),
+        (["feat=vae", "feat.layernorm=true"], "feat.layernorm=true works with feat=idf or feat=rf, not feat=vae"),
         (["device=tpu"], "device='tpu'; valid: auto, cpu, cuda"),
         (["scale.num_envs=0"], "scale.num_envs=0 must be a positive integer"),
         (["env.sticky_actions=1.5"], r"env.sticky_actions=1.5 must be in \[0, 1\)"),
@@ -67,14 +68,13 @@ MEANINGFUL = {
     "seed=0", "threads=0", "env_workers=-1", "env_workers=0",  # 0 threads: every core; -1 workers: one per core
     "agent.ext_coeff=-1.0", "agent.int_coeff=-1.0",  # a reward to avoid (novelty aversion) is an experiment
     "env.noop_max=0",  # no random no-ops at reset
-    "env.max_episode_steps=0",  # mario, pong2p, gym: no cap beyond the game's own end
+    "env.max_episode_steps=0",  # a family whose episodes end on their own: no cap beyond that end
     "env.action_bins=0",  # gym: discrete actions as they are, no binning of a continuous space
     "env.camera_yaw=-1.0", "env.camera_pitch=-1.0",  # degrees
 }  # fmt: skip
 
 
-FAMILY_BASES = {"atari": [], "mario": ["env=mario"], "pong2p": ["env=pong2p"], "maze": ["env=maze"],
-                "juggling": ["env=juggling"], "ant": ["env=ant"], "gym": ["env=gym", "env.id=CartPole-v1"]}  # fmt: skip
+NEEDS = {"gym": ["env.id=CartPole-v1"]}  # a family that composes only with more than its defaults
 
 
 def numeric_keys(node, prefix=""):
@@ -86,13 +86,13 @@ def numeric_keys(node, prefix=""):
             yield f"{prefix}{key}", type(value)
 
 
-@pytest.mark.parametrize("family", sorted(FAMILY_BASES))
+@pytest.mark.parametrize("family", sorted(families()))  # a new family is swept too
 def test_every_number_of_the_schema_refuses_what_cannot_work(compose_cfg, family):
     """A sweep of the schema: NaN, infinity, -1 and 0 in every numeric key (the family's env keys, and for
     atari every other key), each refused by name, unless it means something (MEANINGFUL)."""
     from omegaconf import OmegaConf
 
-    base = compose_cfg(["scale=smoke", "video.enabled=true", *FAMILY_BASES[family]])
+    base = compose_cfg(["scale=smoke", "video.enabled=true", f"env={family}", *NEEDS.get(family, [])])
     validate(base)  # the family's defaults themselves are good
     accepted = []
     for key, kind in numeric_keys(base):

@@ -36,6 +36,8 @@ class FeatureSpace(nn.Module):
     convs_read_obs: ClassVar[bool] = True
     # True when phi(x) is fixed and costly: the rollout's features are then reused in every epoch.
     reuse_features: bool = False
+    # Whether feat.layernorm means something here: a parameter-free layer norm of its features.
+    takes_layernorm: ClassVar[bool] = False
 
     def __init__(self, obs_shape, heads: ActionHeads, cfg: FeatConfig, ob_std: float):
         super().__init__()

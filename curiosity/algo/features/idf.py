@@ -13,6 +13,7 @@ class InverseDynamicsFeatures(FeatureSpace):
     """IDF: the CNN is trained to predict a_t from (phi(x_t), phi(x_{t+1})), and by nothing else."""
 
     kind = "idf"
+    takes_layernorm = True
 
     def __init__(self, obs_shape, heads, cfg, ob_std):
         super().__init__(obs_shape, heads, cfg, ob_std)

@@ -9,6 +9,7 @@ class RandomFeatures(FeatureSpace):
     """RF: a randomly initialised CNN, never trained (reference `feat_learning=none`)."""
 
     kind = "rf"
+    takes_layernorm = True
 
     def __init__(self, obs_shape, heads, cfg, ob_std):
         super().__init__(obs_shape, heads, cfg, ob_std)
