@@ -107,7 +107,7 @@ def measure(args) -> dict:
     cfg = AgentConfig(update_epochs=args.epochs, num_minibatches=args.minibatches)
     batch = args.num_envs * args.num_steps
     groups = [make_vec_env(env_cfg, [int(s) for s in part], args.workers)
-             for part in np.array_split(np.arange(args.num_envs), args.env_groups)]  # fmt: skip
+              for part in np.array_split(np.arange(args.num_envs), args.env_groups)]  # fmt: skip
     venv = groups[0]
     try:
         mean, std = random_agent_obs_stats(env_cfg, 500, 0)

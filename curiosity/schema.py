@@ -197,11 +197,11 @@ def tracking_uri(cfg: TrackingConfig) -> str:
     return uri or f"sqlite:///{Path.cwd() / 'mlflow.db'}"
 
 
-def dashboard(uri: str, experiment_id: str) -> str:
-    """How to see an experiment's runs. The link names the runs table: MLflow 3's UI opens a first-time
-    browser on an experiment's GenAI page, whatever its `mlflow.experimentKind` tag (the choice lives
-    in the browser's localStorage; MLflow issue 24498)."""
-    page = f"#/experiments/{experiment_id}/runs"
+def dashboard(uri: str, experiment_id: str, run_id: str | None = None) -> str:
+    """How to see an experiment's runs (or one run's page). The link names the runs table: MLflow 3's UI
+    opens a first-time browser on an experiment's GenAI page, whatever its `mlflow.experimentKind` tag
+    (the choice lives in the browser's localStorage; MLflow issue 24498)."""
+    page = f"#/experiments/{experiment_id}/runs" + (f"/{run_id}" if run_id else "")
     if uri.startswith(("http://", "https://")):
         return f"{redact(uri).rstrip('/')}/{page}"
     return f"mlflow ui --backend-store-uri {redact(uri)}, then open http://127.0.0.1:5000/{page}"

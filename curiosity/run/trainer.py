@@ -6,6 +6,7 @@ ppo.py (`learn`: intrinsic reward, normalisation, advantages and the PPO epochs)
 
 from __future__ import annotations
 
+import datetime
 import logging
 import math
 import sys
@@ -37,6 +38,7 @@ from curiosity.schema import (
     CORES_TAG,
     ENV_FAMILY_TAG,
     ENV_TAG,
+    EXT_RETURN_BEST,
     EXT_RETURN_MEAN,
     EXT_ROLLOUT_REWARD,
     FEAT_TAG,
@@ -153,7 +155,18 @@ def train(cfg: Config, parent_run_id: str | None = None) -> Outcome:
         if cfg.video.enabled and learning:
             log_video(cfg, state, tracker, device)
         tracker.finish()
+    log.info("%s", finished_line(name, tracker, state))
     return Outcome.FINISHED
+
+
+def finished_line(name: str, tracker: Tracker, state: TrainingState) -> str:
+    """The run's last line: what was trained, how well, for how long, and where to see it."""
+    scored = [row for row in state.curve if EXT_RETURN_MEAN in row]
+    score = (f"final return {scored[-1][EXT_RETURN_MEAN]:.2f}, best {scored[-1][EXT_RETURN_BEST]:.2f}"
+             if scored else "no episode finished")  # fmt: skip
+    took = datetime.timedelta(seconds=round(state.elapsed_s))
+    page = dashboard(tracker.uri, tracker.experiment_id, tracker.run_id)
+    return f"finished {name} (run {tracker.run_id}): {score}, {took} of training; dashboard: {page}"
 
 
 def start_run(cfg: Config, tracker: Tracker, init: tuple[dict, str] | None) -> None:
@@ -178,7 +191,7 @@ def run_loop(cfg: Config, state: TrainingState, tracker: Tracker, device: torch.
     num_updates = math.ceil(cfg.scale.total_steps / batch)
     seeds = env_seeds(cfg.seed, state.update, cfg.scale.num_envs)
     env_groups = [make_vec_env(cfg.env, [int(s) for s in part], cfg.env_workers)
-             for part in np.array_split(seeds, cfg.env_groups)]  # fmt: skip
+                  for part in np.array_split(seeds, cfg.env_groups)]  # fmt: skip
     saver = Saver(tracker, state, cfg)
     bar = progress_bar(cfg, state.update * batch, num_updates * batch)
     try:

@@ -234,4 +234,8 @@ class SweepCallback(Callback):
             label = labels[outcome["status"]]
             print(f"  {label} job {outcome['job']} [{' '.join(outcome['overrides'])}]: {outcome['error']}", flush=True)
         if failed:
-            raise SystemExit(f"{len(failed)} of {len(outcomes)} jobs did not finish (details in their outcome.json)")
+            raise SystemExit(
+                f"{len(failed)} of {len(outcomes)} jobs did not finish: fix what their lines above say, then run "
+                f"the same command again: it resumes them from their checkpoints and skips the finished ones "
+                f"(each job's {OUTCOME_FILE} under {config.hydra.sweep.dir} has its traceback)"
+            )

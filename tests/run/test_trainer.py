@@ -7,9 +7,11 @@ and `cli_run` fixtures); the pinned curves are in the fast tier (`pytest -m "not
 import logging
 import os
 import pickletools
+import re
 import signal
 import time
 import zipfile
+from types import SimpleNamespace
 
 import pytest
 import torch
@@ -17,7 +19,7 @@ from mlflow import MlflowClient
 
 from curiosity.malloc import CHOICES
 from curiosity.run.store import prepare_experiment
-from curiosity.run.trainer import train
+from curiosity.run.trainer import finished_line, train
 from curiosity.schema import PARENT_RUN_ENV
 from curiosity.study.validation import validate
 from tests.conftest import PLUMBING, PLUMBING_ENVS, cli, compose_config, copy_of_new_store, unnamed_metrics
@@ -209,6 +211,13 @@ def test_a_single_run_through_the_cli_trains_into_mlflow(cli_run, tmp_path):
     # The runs table itself: MLflow 3's UI would open a new browser on the experiment's GenAI page.
     page = f"http://127.0.0.1:5000/#/experiments/{run.info.experiment_id}/runs"
     assert f"dashboard: mlflow ui --backend-store-uri {uri}, then open {page}" in out.stdout + out.stderr
+    # The last line: what was trained, how well, for how long, and the run's own page.
+    stream = out.stdout if "dashboard:" in out.stdout else out.stderr  # where the run logs
+    last = [line for line in stream.splitlines() if "][curiosity." in line][-1]
+    assert "ext/return_mean" not in run.data.metrics  # Pong's smoke run ends no episode (see finished_line's test)
+    score = "no episode finished"
+    assert re.search(rf"finished Pong-rf-s3 \(run {run.info.run_id}\): {re.escape(score)}, 0:\d\d:\d\d of training; "
+                     rf"dashboard: .*{re.escape(page)}/{run.info.run_id}$", last), last  # fmt: skip
     # Given through MLFLOW_TRACKING_URI, not tracking.uri: the param records the store used all the same.
     assert run.data.params["tracking.uri"] == uri
     assert not {"lease", "lease_expires"} & set(run.data.tags)  # released together
@@ -355,3 +364,16 @@ def test_kill_9_then_rerun_resumes_with_continuous_metric_steps(tmp_path, store)
     again = cli(args, cwd=tmp_path)
     assert again.returncode == 0 and "already finished" in again.stderr + again.stdout
     assert len(client.search_runs([client.get_experiment_by_name("curiosity").experiment_id])) == 1
+
+
+def test_the_finished_line_gives_the_last_return_and_the_best_and_the_runs_own_page():
+    tracker = SimpleNamespace(uri="http://h:5000", experiment_id="3", run_id="abc")
+    rows = [{"step": 1}, {"step": 2, "ext/return_mean": 1.5, "ext/return_best": 4.0},
+            {"step": 3, "ext/return_mean": 2.25, "ext/return_best": 5.0}]  # fmt: skip
+    state = SimpleNamespace(curve=rows, elapsed_s=3725.4)
+    assert finished_line("Breakout-rf-s0", tracker, state) == (
+        "finished Breakout-rf-s0 (run abc): final return 2.25, best 5.00, 1:02:05 of training; "
+        "dashboard: http://h:5000/#/experiments/3/runs/abc"
+    )
+    state.curve = rows[:1]
+    assert "(run abc): no episode finished, 1:02:05 of training" in finished_line("x", tracker, state)

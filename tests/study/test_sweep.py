@@ -219,6 +219,13 @@ def test_failed_cell_does_not_stop_the_others(tmp_path, store):
     assert [r.data.tags["env"] for r in children] == ["Pong"] and children[0].info.status == "FINISHED"
     outcome = json.loads(next(tmp_path.rglob("1/outcome.json")).read_text())
     assert outcome["status"] == "failed" and "Breakot" in outcome["error"]
+    assert (
+        out.stderr.strip()
+        .splitlines()[-1]
+        .startswith(  # the sweep's last line: what to do
+            "1 of 2 jobs did not finish: fix what their lines above say, then run the same command again: it resumes"
+        )
+    )
 
 
 @pytest.mark.slow
