@@ -89,8 +89,9 @@ def test_the_recipes_add_a_family_and_a_feature_space_in_three_files_each_which_
     out = subprocess.run([sys.executable, "-m", "pytest", "-q", "-n", "0", "-p", "no:cacheprovider", *tests],
                          cwd=copy, env=env, capture_output=True, text=True, timeout=300)  # fmt: skip
     assert out.returncode == 0 and "4 passed" in out.stdout, out.stdout[-3000:] + out.stderr[-3000:]
-    run = [sys.executable, "run.py", "env=mountaincar", "feat=rp", "scale=smoke", *PLUMBING, "env_workers=0",
-           "threads=1", "progress=false", f"tracking.uri=sqlite:///{tmp_path / 'mlflow.db'}"]  # fmt: skip
+    run = [sys.executable, "run.py", "env=mountaincar", "feat=rp", "scale=smoke", *PLUMBING, "scale.total_steps=128",
+           "env_workers=0", "threads=1", "progress=false",
+           f"tracking.uri=sqlite:///{tmp_path / 'mlflow.db'}"]  # fmt: skip
     out = subprocess.run(run, cwd=copy, env=env, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
     from mlflow import MlflowClient
