@@ -26,7 +26,9 @@ nav:
       - Running: running.md
       - Study grids: study-grids.md
       - Environments beyond Atari: environments.md
-  - Clusters: clusters.md
+  - Clusters:
+      - Clusters: clusters.md
+      - One run on many processes: distributed.md
   - Analysis: analysis.md
   - Operations: operations.md
   - What a run records: schema.md

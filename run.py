@@ -16,7 +16,7 @@ from omegaconf import DictConfig
 from omegaconf.errors import OmegaConfBaseException
 
 from curiosity import process
-from curiosity.process import available_cores
+from curiosity.process import available_cores, launched_rank
 from curiosity.study.configstore import register_configs
 from curiosity.study.cores import is_multirun, share_machine
 from curiosity.study.validation import validate
@@ -65,7 +65,7 @@ def run_job(cfg: DictConfig) -> str:
             status = train(typed, parent_run_id())
     except BaseException as err:
         return stopped(err, typed)
-    if is_multirun():
+    if is_multirun() and launched_rank() == 0:  # a job of several srun tasks is one run, recorded once
         record_outcome(status, typed, cost=cost)
     return status
 
@@ -91,7 +91,8 @@ def stopped(err: BaseException, typed) -> str:
     else:
         log.exception("job failed")
     outcome = stop.outcome if stop is not None else Outcome.FAILED
-    record_outcome(outcome, typed, err)
+    if launched_rank() == 0:
+        record_outcome(outcome, typed, err)
     if isinstance(err, KeyboardInterrupt):
         raise err  # Ctrl-C stops the whole sweep
     if isinstance(err, Preempted) and err.requeue is not None:

@@ -81,7 +81,7 @@ def torch_setup(args):
     """Threads, seed and TF32 as the trainer sets them; returns the device."""
     import torch
 
-    from curiosity.run.trainer import resolve_device, set_tf32
+    from curiosity.run.device import resolve_device, set_tf32
 
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)

@@ -110,6 +110,17 @@ class VideoConfig:
 
 
 @dataclass
+class DistributedConfig:
+    """One run on several processes (docs/distributed.md). Under torchrun or srun the launcher says how
+    many; `procs` starts that many on this machine instead, from run.py's own command."""
+
+    procs: int = 1
+    # A collective that waits this long for another rank stops the run (a rank hung, or its machine gone;
+    # a rank whose process died is noticed at once, by its closed sockets), resumable from its checkpoint.
+    timeout_s: float = 300.0
+
+
+@dataclass
 class Config:
     env: Any = MISSING  # an EnvConfig subclass, chosen by the `env` group
     feat: FeatConfig = field(default_factory=FeatConfig)
@@ -117,6 +128,7 @@ class Config:
     scale: ScaleConfig = field(default_factory=ScaleConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
     video: VideoConfig = field(default_factory=VideoConfig)
+    distributed: DistributedConfig = field(default_factory=DistributedConfig)
     seed: int = 0
     device: str = "auto"  # auto | cpu | cuda | cuda:<n>
     precision: Precision = Precision.fp32

@@ -98,10 +98,29 @@ def alive(pid: int) -> bool:
 
 
 def available_cores() -> int:
-    """Cores this process may use: its affinity, or its SLURM allocation when SLURM does not pin CPUs."""
+    """Cores this process may use: its affinity, or its SLURM allocation when SLURM does not pin CPUs; a
+    rank of several that torchrun started on one machine gets its share of them."""
     cores = len(os.sched_getaffinity(0))
     slurm = os.environ.get("SLURM_CPUS_PER_TASK")
-    return min(cores, int(slurm)) if slurm and slurm.isdigit() else cores
+    cores = min(cores, int(slurm)) if slurm and slurm.isdigit() else cores
+    if "TORCHELASTIC_RUN_ID" in os.environ:  # torchrun's ranks share the machine (srun's tasks have their own)
+        cores //= int(os.environ.get("LOCAL_WORLD_SIZE") or 1)
+    return max(1, cores)
+
+
+def launched_ranks() -> int:
+    """How many processes the launcher started for this one run: torchrun's WORLD_SIZE, the tasks of an
+    srun step (SLURM_STEP_NUM_TASKS: not a batch script's allocation, which runs one process), else 1."""
+    if "WORLD_SIZE" in os.environ:
+        return int(os.environ["WORLD_SIZE"])
+    return int(os.environ.get("SLURM_STEP_NUM_TASKS") or 1) if "SLURM_PROCID" in os.environ else 1
+
+
+def launched_rank() -> int:
+    """This process' rank among them (0 when it is the only one)."""
+    if launched_ranks() == 1:
+        return 0
+    return int(os.environ.get("RANK") or os.environ.get("SLURM_PROCID") or 0)
 
 
 def git_sha() -> str:

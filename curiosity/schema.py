@@ -54,6 +54,10 @@ EXPERIMENT_TAGS = {"mlflow.experimentKind": "custom_model_development"}  # MLflo
 # sweep shares): that sweep's parent run id, one tag per sweep; its analysis counts the run as its own.
 ALSO_IN_SWEEP_TAG = "also_in_sweep.{}"
 
+# -- params: the resolved config, flattened (`agent.lr`, ...), and how the run was trained -----------
+WORLD_SIZE_PARAM = "distributed.world_size"  # the ranks (processes) that trained it together
+ENVS_PER_RANK_PARAM = "distributed.envs_per_rank"  # the envs each rank stepped (scale.num_envs / world size)
+
 # -- metrics: each update's row of the curve, logged at step = agent steps so far -----------------
 # What learn() returns (curiosity/algo/ppo.py; tests/algo/test_ppo.py checks it returns exactly these).
 INT_REWARD_MEAN = "int/reward_mean"  # intrinsic reward (dynamics error) of this rollout, before normalisation
@@ -123,8 +127,12 @@ VIDEO_ARTIFACT = "video/agent.mp4"  # gameplay of the trained agent at the end (
 # -- run identity ----------------------------------------------------------------------------------
 # Keys that change how a run executes or where it is recorded, never what it learns: they stay out
 # of the run key, so the same experiment resumes on another device or with another worker count.
+# The world size is one of them: the envs, their seeds, the batch and every statistic of the update
+# are the same on 1 rank or N; what differs is the random stream actions are sampled from (a rank's
+# seed is seed + 1000 * rank, as the reference's) and the partial sums' order (docs/distributed.md).
 VOLATILE_KEYS = (
-    "tracking", "video", "device", "threads", "env_workers", "env_groups", "checkpoint_minutes", "progress", "dry_run"
+    "tracking", "video", "device", "threads", "env_workers", "env_groups", "checkpoint_minutes", "progress", "dry_run",
+    "distributed",
 )  # fmt: skip
 
 # Every key the run key hashed when this rule was introduced (v0.1: Atari, Mario, two-player Pong).

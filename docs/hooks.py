@@ -1,9 +1,9 @@
 """MkDocs hook: the run-schema tables of docs/schema.md, generated from curiosity/schema.py.
 
-Each `<!-- schema:tags -->`, `<!-- schema:metrics -->` or `<!-- schema:artifacts -->` in a page
-becomes a table of that section of schema.py: every constant's value, and its comment as the
-meaning (a constant without one shares the row of the one above it). So the table cannot drift
-from the names the trainer writes and the analysis reads."""
+Each `<!-- schema:tags -->`, `<!-- schema:params -->`, `<!-- schema:metrics -->` or
+`<!-- schema:artifacts -->` in a page becomes a table of that section of schema.py: every
+constant's value, and its comment as the meaning (a constant without one shares the row of the
+one above it). So the table cannot drift from the names the trainer writes and the analysis reads."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import re
 from pathlib import Path
 
 SCHEMA = Path(__file__).resolve().parent.parent / "curiosity" / "schema.py"
-SECTIONS = ("tags", "metrics", "artifacts")
+SECTIONS = ("tags", "params", "metrics", "artifacts")
 
 
 def rows(section: str) -> list[tuple[list[str], str]]:

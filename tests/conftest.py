@@ -35,7 +35,7 @@ SUITE_BUDGET_S = 12 * 60
 FAST_BUDGET_S = 2 * 60
 
 # For tests of plumbing (checkpoints, resume, signals, outages, launchers), not of learning: one PPO
-# epoch of two minibatches an update instead of scale=smoke's 3 x 8, a third of an update's time; and
+# epoch of two minibatches an update instead of scale=smoke's 3 x 4, a third of an update's time; and
 # scale=smoke's 128 steps an update from 4 envs of 32 steps, not 8 of 16: an Atari env's set-up loads its
 # ROM twice (seeding it on the first reset loads it again), longer than the env's whole share of a run.
 PLUMBING_ENVS = 4

@@ -155,8 +155,10 @@ def test_run_key_ignores_volatile_keys_only(compose_cfg):
 # Keys of runs made before the run-key rule froze its key set (v0.1). If one changes, every finished
 # run of an existing study would be trained again: register a new key's default instead (schema.py).
 # Those Atari runs stepped the Python path, which env.backend=python names now (schema.KEYED_UNLESS).
+# scale=smoke cut an update into 8 minibatches when its key was pinned (4 since it runs on 2 ranks).
+SMOKE = ("scale=smoke", "env.backend=python", "agent.num_minibatches=8")
 PINNED_RUN_KEYS = {
-    ("scale=smoke", "env.backend=python"): "4cf1737292ec65f9",
+    SMOKE: "4cf1737292ec65f9",
     ("env=mario", "feat=idf"): "2457ef80ddd891c6",
     ("agent=random", "env.game=Seaquest", "scale=laptop", "env.backend=python"): "0ed085dc731792da",
     ("env=pong2p", "feat=vae", "precision=bf16"): "0ddd8621a2b7b5c3",
@@ -177,9 +179,9 @@ def test_run_keys_of_earlier_runs_never_change(compose_cfg, overrides, key):
 def test_the_vector_env_keys_its_runs_anew_since_its_frames_differ(compose_cfg):
     # Its frames are not the Python path's (docs/authors-code.md), so a run on it neither resumes
     # nor skips a run of the other frames: auto and vector key apart from python, and from each other.
-    python = run_key(validate(compose_cfg(["scale=smoke", "env.backend=python"])))
-    keys = {run_key(validate(compose_cfg(["scale=smoke", *b]))) for b in ([], ["env.backend=vector"])}
-    assert python == PINNED_RUN_KEYS[("scale=smoke", "env.backend=python")] and python not in keys and len(keys) == 2
+    python = run_key(validate(compose_cfg(list(SMOKE))))
+    keys = {run_key(validate(compose_cfg([*SMOKE[::2], *b]))) for b in ([], ["env.backend=vector"])}
+    assert python == PINNED_RUN_KEYS[SMOKE] and python not in keys and len(keys) == 2
 
 
 def test_a_new_key_at_its_default_keeps_every_run_key(compose_cfg, monkeypatch):
@@ -189,7 +191,7 @@ def test_a_new_key_at_its_default_keeps_every_run_key(compose_cfg, monkeypatch):
     class NewerAgentConfig(AgentConfig):
         target_kl: float = 0.0  # an option a later version might add
 
-    pinned = ("scale=smoke", "env.backend=python")
+    pinned = SMOKE
     cfg = validate(compose_cfg(list(pinned)))
     newer = dataclasses.replace(cfg, agent=NewerAgentConfig(**dataclasses.asdict(cfg.agent)))
     assert run_key(newer) == PINNED_RUN_KEYS[pinned]

@@ -16,6 +16,7 @@ from curiosity.algo.agent import Agent
 from curiosity.algo.features.base import Encoding
 from curiosity.algo.reward import RewardNormalizer, intrinsic_reward, mix_rewards
 from curiosity.algo.rollout import Rollout, Segments
+from curiosity.algo.world import SOLO, World
 from curiosity.config import AgentConfig
 from curiosity.schema import (
     FEAT_VARIANCE,
@@ -45,26 +46,27 @@ def learn(
     rollout: Rollout,
     cfg: AgentConfig,
     rng: np.random.Generator,
+    world: World = SOLO,
 ) -> dict[str, float]:
     """Reward (with the pre-update networks), advantages, then the PPO epochs; returns this update's metrics
-    (curiosity/schema.py: LEARN_METRICS)."""
+    (curiosity/schema.py: LEARN_METRICS), each over every rank's envs."""
     start = time.perf_counter()
-    intrinsic = intrinsic_reward(agent, rollout)
+    intrinsic = intrinsic_reward(agent, rollout, world)
     rewards = mix_rewards(rollout.ext_rewards, intrinsic.rewards, cfg.ext_coeff, cfg.int_coeff)
     if cfg.norm_rew:
-        rewards = reward_norm(rewards)
+        rewards = reward_norm(rewards, world)
     advantages, returns = gae(
         rewards, rollout.values, rollout.last_values, rollout.dones, cfg.gamma, cfg.gae_lambda, cfg.use_dones
     )
-    adv_mean = advantages.mean().item()
+    adv_mean = world.mean(advantages).item()
     if cfg.norm_adv:
-        advantages = normalize_advantages(advantages)
+        advantages = normalize_advantages(advantages, world)
     reward_s = time.perf_counter() - start
 
-    losses = ppo_update(agent, optimizer, rollout, advantages, returns, intrinsic.features, cfg, rng)
+    losses = ppo_update(agent, optimizer, rollout, advantages, returns, intrinsic.features, cfg, rng, world)
     return {
-        INT_REWARD_MEAN: intrinsic.rewards.mean().item(),
-        INT_REWARD_STD: intrinsic.rewards.std(unbiased=False).item(),
+        INT_REWARD_MEAN: world.mean(intrinsic.rewards).item(),
+        INT_REWARD_STD: world.std(intrinsic.rewards).item(),
         INT_NORM_STD: reward_norm.rms.var**0.5,
         FEAT_VARIANCE: intrinsic.feature_variance,
         LOSS_POLICY: losses["policy"],
@@ -75,9 +77,9 @@ def learn(
         LOSS_TOTAL: losses["total"],
         PPO_APPROX_KL: losses["approx_kl"],
         PPO_CLIPFRAC: losses["clipfrac"],
-        PPO_EXPLAINED_VARIANCE: explained_variance(rollout.values, returns),
+        PPO_EXPLAINED_VARIANCE: explained_variance(rollout.values, returns, world),
         PPO_ADV_MEAN: adv_mean,
-        PPO_RETURN_MEAN: returns.mean().item(),
+        PPO_RETURN_MEAN: world.mean(returns).item(),
         PERF_REWARD_S: reward_s,
         PERF_UPDATE_S: time.perf_counter() - start - reward_s,
     }
@@ -120,14 +122,14 @@ def gae(
     return advantages, advantages + values
 
 
-def normalize_advantages(advantages: torch.Tensor) -> torch.Tensor:
-    """Once per update over the whole batch, population std, epsilon 1e-7 (docs/authors-code.md §2.5)."""
-    return (advantages - advantages.mean()) / (advantages.std(unbiased=False) + 1e-7)
+def normalize_advantages(advantages: torch.Tensor, world: World = SOLO) -> torch.Tensor:
+    """Once per update over the whole batch (every rank's), population std, epsilon 1e-7 (docs/authors-code.md §2.5)."""
+    return (advantages - world.mean(advantages)) / (world.std(advantages) + 1e-7)
 
 
-def explained_variance(pred: torch.Tensor, target: torch.Tensor) -> float:
-    var = target.var(unbiased=False)
-    return float("nan") if var == 0 else (1.0 - (target - pred).var(unbiased=False) / var).item()
+def explained_variance(pred: torch.Tensor, target: torch.Tensor, world: World = SOLO) -> float:
+    var = world.var(target)
+    return float("nan") if var == 0 else (1.0 - world.var(target - pred) / var).item()
 
 
 def ppo_losses(
@@ -161,9 +163,12 @@ def ppo_update(
     features: tuple[torch.Tensor, torch.Tensor] | None,
     cfg: AgentConfig,
     rng: np.random.Generator,
+    world: World = SOLO,
 ) -> dict[str, float]:
     """`update_epochs` passes over `num_minibatches` minibatches of whole env segments, one Adam step each.
 
+    On several ranks each shuffles and cuts its own envs (the reference's per-process np.random.shuffle),
+    so a step's minibatch is the union of the ranks' equal-sized ones, and their gradients are averaged.
     Returns the mean of each loss term over every minibatch (the reference logs only the first,
     pre-update one).
     """
@@ -176,11 +181,12 @@ def ppo_update(
             losses = minibatch_losses(agent, batch, cfg)
             optimizer.zero_grad(set_to_none=True)
             losses["total"].backward()
+            world.average_gradients(optimizer.param_groups[0]["params"])
             optimizer.step()
             for key, value in losses.items():
                 sums[key] += value.item()
             count += 1
-    return {key: value / count for key, value in sums.items()}
+    return world.average({key: value / count for key, value in sums.items()})
 
 
 def minibatch_losses(agent: Agent, batch: Segments, cfg: AgentConfig) -> dict[str, torch.Tensor]:

@@ -13,6 +13,7 @@ import torch
 
 from curiosity.algo.agent import Agent
 from curiosity.algo.rollout import Rollout
+from curiosity.algo.world import SOLO, World
 
 SAMPLES_PER_CHUNK = 2048  # 16 envs x 128 steps: the reference's 8 chunks of its 128 envs
 
@@ -25,7 +26,7 @@ class IntrinsicReward:
 
 
 @torch.no_grad()
-def intrinsic_reward(agent: Agent, rollout: Rollout) -> IntrinsicReward:
+def intrinsic_reward(agent: Agent, rollout: Rollout, world: World = SOLO) -> IntrinsicReward:
     e, t = rollout.num_envs, rollout.num_steps
     chunk = max(1, SAMPLES_PER_CHUNK // t)
     keep = agent.features.reuse_features
@@ -42,8 +43,9 @@ def intrinsic_reward(agent: Agent, rollout: Rollout) -> IntrinsicReward:
         total_sq = (phi * phi).sum(0) if total_sq is None else total_sq + (phi * phi).sum(0)
         if keep:
             kept.append((enc.features.view(m, t, -1), enc_next.features.view(m, t, -1)))
-    n = e * t
     assert total is not None and total_sq is not None  # e >= 1: at least one chunk
+    n = e * t * world.size
+    total, total_sq = world.sum(total), world.sum(total_sq)
     variance = (total_sq / n - (total / n) ** 2).mean().item()
     features = None
     if keep:
@@ -100,9 +102,11 @@ class RewardNormalizer:
         self.filter = RewardForwardFilter(gamma)
         self.rms = RunningMeanStd()
 
-    def __call__(self, rewards: torch.Tensor) -> torch.Tensor:
+    def __call__(self, rewards: torch.Tensor, world: World = SOLO) -> torch.Tensor:
+        """Each rank filters its own envs; the moments are over every rank's (the reference's mpi_moments)."""
         filtered = torch.stack([self.filter.update(rewards[:, t]) for t in range(rewards.shape[1])], dim=1).double()
-        self.rms.update_from_moments(filtered.mean().item(), filtered.var(unbiased=False).item(), filtered.numel())
+        count = filtered.numel() * world.size
+        self.rms.update_from_moments(world.mean(filtered).item(), world.var(filtered).item(), count)
         return rewards / self.rms.var**0.5
 
     def state_dict(self) -> dict:

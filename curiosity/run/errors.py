@@ -11,6 +11,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from enum import StrEnum
 
+from curiosity.algo.world import RankLost
 from curiosity.config import ConfigError
 
 
@@ -61,6 +62,7 @@ class Outcome(StrEnum):
     DISK_FULL = "disk full"
     LEASE_LOST = "lease lost"
     PREEMPTED = "preempted"
+    RANK_LOST = "rank lost"
     INTERRUPTED = "interrupted"
 
 
@@ -80,6 +82,7 @@ STOPS: dict[type[BaseException], Stop] = {
     LeaseLost: Stop(Outcome.LEASE_LOST, 4),  # its state is in the local spool; run it again
     DiskFull: Stop(Outcome.DISK_FULL, 74),  # EX_IOERR: the last saved checkpoint is kept; free space, run it again
     TrackingOutage: Stop(Outcome.OUTAGE, 75),  # EX_TEMPFAIL: its state is on local disk; run it again later
+    RankLost: Stop(Outcome.RANK_LOST, 76),  # another rank died or hung: checkpointed, resumable; run it again
     Preempted: Stop(Outcome.PREEMPTED, 128 + signal.SIGTERM),  # checkpointed, resumable: the same command again
     KeyboardInterrupt: Stop(Outcome.INTERRUPTED, 128 + signal.SIGINT),
 }
@@ -102,7 +105,12 @@ class StopSignals:
     is. So SIGUSR2 raises Preempted too, and when it came, the exception carries submitit's handler
     for run.py to call once the checkpoint is saved. A SIGTERM alone (scancel) stops without a
     requeue. A SIGTERM or SIGUSR2 after the first is noted, not raised: the checkpoint must get written.
+    With `at_once=False` (a rank of a run on several processes) the first is only kept too: the ranks
+    agree after each update to stop together (trainer.agree_to_stop), where no collective is half done.
     """
+
+    def __init__(self, at_once: bool = True):
+        self.at_once = at_once
 
     def __enter__(self):
         self.previous: dict[int, object] = {}
@@ -127,7 +135,8 @@ class StopSignals:
             self.stop = KeyboardInterrupt()
         else:
             self.stop = Preempted(f"{signal.Signals(signum).name}: preempted; resumable from its last checkpoint")
-        raise self.stop
+        if self.at_once:
+            raise self.stop
 
     def _note(self, signum, frame):
         self.requeue_requested |= signum == signal.SIGUSR2
@@ -162,6 +171,6 @@ def stop_reason(err: BaseException) -> str:
     """What stopped a run, in the one wording its last log line, its tag and its sweep's outcome share."""
     if isinstance(err, KeyboardInterrupt):
         return "SIGINT (Ctrl-C): interrupted; resumable from its last checkpoint"
-    if isinstance(err, Preempted | DiskFull | LeaseLost):
+    if isinstance(err, Preempted | DiskFull | LeaseLost | RankLost):
         return str(err)  # "SIGTERM: preempted; resumable from its last checkpoint", "disk full: ...", ...
     return f"{type(err).__name__}: {err}" if str(err) else type(err).__name__

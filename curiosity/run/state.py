@@ -1,7 +1,9 @@
 """Everything a run carries from one update to the next, built fresh or restored from a checkpoint.
 
 A checkpoint is exactly `TrainingState.state_dict()` plus the run's identity (run_key, run id), so
-what is saved, what is restored and what a preempted run falls back to cannot drift apart.
+what is saved, what is restored and what a preempted run falls back to cannot drift apart. A run on
+several ranks saves its weights once and, in `ranks`, what differs between them: each rank's random
+streams and its envs' reward filter.
 """
 
 from __future__ import annotations
@@ -22,6 +24,11 @@ from curiosity.envs import random_agent_obs_stats
 from curiosity.run.episodes import EpisodeStats
 
 CHECKPOINT_VERSION = 1
+
+
+def rank_seed(seed: int, rank: int) -> int:
+    """A rank's process seed: the reference's seed + 1000 * rank (its run.py, get_experiment_environment)."""
+    return seed + 1000 * rank
 
 
 def seed_everything(seed: int) -> np.random.Generator:
@@ -63,6 +70,7 @@ class TrainingState:
     update: int = 0  # updates completed
     curve: list[dict] = field(default_factory=list)  # one row of metrics per completed update
     elapsed_s: float = 0.0  # training time, summed over every attempt of the run
+    ranks: list[dict] | None = None  # on rank 0 of several: each rank's rank_part() as of the last update
 
     @property
     def learning(self) -> bool:
@@ -73,6 +81,12 @@ class TrainingState:
         if not isinstance(self.agent, Agent) or self.optimizer is None or self.reward_norm is None:
             return None
         return Learner(self.agent, self.optimizer, self.reward_norm)
+
+    def rank_part(self) -> dict:
+        """What only this rank knows: its random streams and its envs' reward filter."""
+        rewems = None if self.reward_norm is None or self.reward_norm.filter.rewems is None else (
+            self.reward_norm.filter.rewems.cpu())  # fmt: skip
+        return {"rng": rng_state(self.rng), "rewems": rewems}
 
     def state_dict(self) -> dict:
         state = {
@@ -90,43 +104,56 @@ class TrainingState:
                 "optimizer": learner.optimizer.state_dict(),
                 "reward_norm": learner.reward_norm.state_dict(),
             }
+        if self.ranks is not None:
+            state |= {"world_size": len(self.ranks), "ranks": self.ranks}
         return state
 
     def snapshot(self) -> dict:
         """A copy of state_dict() that later updates do not touch: what a run interrupted mid-update saves."""
         return copy.deepcopy(self.state_dict())
 
-    def load_state_dict(self, state: dict, device: torch.device) -> None:
+    def load_state_dict(self, state: dict, device: torch.device, rank: int = 0) -> None:
+        """Restore a checkpoint of the same world size (curiosity/run/trainer.py checks it), as rank `rank`."""
+        own = state["ranks"][rank] if "ranks" in state else {"rng": state["rng"], "rewems": None}
         learner = self.learner()
         if learner is not None:
             learner.agent.load_state_dict(state["agent"])
             learner.optimizer.load_state_dict(state["optimizer"])
-            learner.reward_norm.load_state_dict(state["reward_norm"], device)
+            reward_norm = (
+                state["reward_norm"] if "ranks" not in state else {**state["reward_norm"], "rewems": own["rewems"]}
+            )
+            learner.reward_norm.load_state_dict(reward_norm, device)
         self.episodes.load_state_dict(state["episodes"])
-        restore_rng(state["rng"], self.rng)
+        restore_rng(own["rng"], self.rng)
+        self.ranks = state.get("ranks")
         self.update, self.elapsed_s, self.curve = state["update"], state["elapsed_s"], list(state["curve"])
 
 
-def build_state(
-    cfg: Config, obs_shape: tuple, heads: tuple[int, ...], device: torch.device, obs_stats: bool,
-    init: tuple[dict, str] | None = None,
-) -> TrainingState:  # fmt: skip
-    """A fresh state for `cfg`: seeded RNGs, networks (from `init`'s weights, if given), optimiser, normalisers.
+def obs_stats(cfg: Config) -> tuple[np.ndarray, float]:
+    """The random agent's observation mean and std (docs/authors-code.md §4), refused if they cannot normalise."""
+    ob_mean, ob_std = random_agent_obs_stats(cfg.env, cfg.scale.obs_norm_steps, cfg.seed)
+    if not (np.isfinite(ob_std) and ob_std > 0):
+        raise ConfigError(
+            f"the random agent's observations over scale.obs_norm_steps={cfg.scale.obs_norm_steps} steps have "
+            f"std {ob_std}: normalised observations would be infinite; raise scale.obs_norm_steps"
+        )
+    return ob_mean, ob_std
 
-    `obs_stats=False` skips the random agent's observation statistics (a checkpoint will replace them;
-    so do `init`'s weights, which carry their own).
+
+def build_state(
+    cfg: Config, obs_shape: tuple, heads: tuple[int, ...], device: torch.device,
+    stats: tuple[np.ndarray, float] | None, init: tuple[dict, str] | None = None, rank: int = 0,
+) -> TrainingState:  # fmt: skip
+    """A fresh state for `cfg` as rank `rank`: seeded RNGs, networks (from `init`'s weights, if given),
+    optimiser, normalisers.
+
+    `stats` are the observation statistics (`obs_stats`); None where a checkpoint or `init`'s weights
+    bring their own.
     """
-    rng = seed_everything(cfg.seed)
+    rng = seed_everything(rank_seed(cfg.seed, rank))
     if cfg.agent.policy != PolicyKind.ppo:
         return TrainingState(RandomAgent(heads), None, None, rng)
-    ob_mean, ob_std = np.zeros(obs_shape, np.float32), 1.0
-    if obs_stats and init is None:
-        ob_mean, ob_std = random_agent_obs_stats(cfg.env, cfg.scale.obs_norm_steps, cfg.seed)
-        if not (np.isfinite(ob_std) and ob_std > 0):
-            raise ConfigError(
-                f"the random agent's observations over scale.obs_norm_steps={cfg.scale.obs_norm_steps} steps have "
-                f"std {ob_std}: normalised observations would be infinite; raise scale.obs_norm_steps"
-            )
+    ob_mean, ob_std = stats if stats is not None else (np.zeros(obs_shape, np.float32), 1.0)
     agent = Agent(obs_shape, heads, cfg.feat, ob_mean, ob_std, cfg.precision == Precision.bf16).to(device)
     if init is not None:
         try:

@@ -15,7 +15,7 @@ from mlflow.entities import Metric, Param, RunTag
 
 from curiosity.config import TrackingConfig
 from curiosity.process import redact
-from curiosity.run.errors import DiskFull, LeaseLost, RunInProgress, TrackingOutage, stop_reason
+from curiosity.run.errors import DiskFull, LeaseLost, RankLost, RunInProgress, TrackingOutage, stop_reason
 from curiosity.run.lease import LEASE_CONFIRM_S, Lease, lease_tags, new_holder
 from curiosity.run.store import RunState, find_run, flock, prepare_experiment, sqlite_path, store_reachable
 from curiosity.schema import (
@@ -107,7 +107,7 @@ class Tracker:
                 if exc_type is not None and issubclass(exc_type, LeaseLost):
                     return False  # the run may be another launch's now: nothing of this one is written to it
                 resumable = exc_type is not None and (
-                    not issubclass(exc_type, Exception) or issubclass(exc_type, TrackingOutage | DiskFull)
+                    not issubclass(exc_type, Exception) or issubclass(exc_type, TrackingOutage | DiskFull | RankLost)
                 )
                 if exc is not None:
                     reason = redact(stop_reason(exc))[:5000]

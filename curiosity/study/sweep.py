@@ -228,7 +228,7 @@ class SweepCallback(Callback):
             print("\n".join(grid_cost(list(costs.values()), available_cores(), len(outcomes))), flush=True)
         # An outage, disk-full or lost-lease cell is not lost (its state is kept) but the sweep is not done either.
         labels = {Outcome.FAILED: "FAILED", Outcome.OUTAGE: "STORE DOWN", Outcome.DISK_FULL: "DISK FULL",
-                  Outcome.LEASE_LOST: "LEASE LOST"}  # fmt: skip
+                  Outcome.LEASE_LOST: "LEASE LOST", Outcome.RANK_LOST: "RANK LOST"}  # fmt: skip
         failed = sorted((o for o in outcomes if o["status"] in labels), key=lambda o: o["job"])
         for outcome in failed:
             label = labels[outcome["status"]]

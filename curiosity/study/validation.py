@@ -21,6 +21,7 @@ from curiosity.algo.features import kinds as feature_kinds
 from curiosity.algo.features import space_class
 from curiosity.config import INIT_FROM, Config, ConfigError, EnvConfig, PolicyKind, ScaleConfig
 from curiosity.envs import validate_env
+from curiosity.process import launched_ranks
 
 
 def _unknown_keys(node: DictConfig, prefix: str = "") -> list[tuple[str, list[str]]]:
@@ -147,6 +148,30 @@ def _check_environment(typed: Config) -> None:
         raise ConfigError(f"init_from={typed.init_from!r}: no such checkpoint file")
 
 
+def world_size(typed: Config) -> int:
+    """The ranks `typed` trains on: distributed.procs, or what torchrun or srun started; not both."""
+    procs, launched = typed.distributed.procs, launched_ranks()
+    if procs < 1:
+        raise ConfigError(f"distributed.procs={procs}; valid: 1 (one process) or more")
+    if procs > 1 and launched > 1:
+        raise ConfigError(f"distributed.procs={procs} in a process that is already one of {launched} ranks (torchrun "
+                          "or srun): start the ranks one way, not both")  # fmt: skip
+    return max(procs, launched)
+
+
+def _check_ranks(typed: Config) -> None:
+    """Each rank steps num_envs / ranks envs, cut into num_minibatches equal minibatches."""
+    ranks, envs, minibatches = world_size(typed), typed.scale.num_envs, typed.agent.num_minibatches
+    if typed.distributed.timeout_s <= 0:
+        raise ConfigError(f"distributed.timeout_s={typed.distributed.timeout_s} must be > 0")
+    if ranks == 1:
+        return
+    if envs % (ranks * minibatches):
+        valid = [n for n in range(1, envs + 1) if envs % (n * minibatches) == 0]
+        raise ConfigError(f"scale.num_envs={envs} does not divide among {ranks} ranks into agent.num_minibatches="
+                          f"{minibatches} minibatches each; valid rank counts: {valid}")  # fmt: skip
+
+
 def validate(cfg: DictConfig) -> Config:
     """Turn the composed config into typed objects, or raise ConfigError naming what is wrong."""
     unknown = _unknown_keys(cfg)
@@ -203,6 +228,7 @@ def validate(cfg: DictConfig) -> Config:
     if typed.checkpoint_minutes < 0:
         raise ConfigError(f"checkpoint_minutes={typed.checkpoint_minutes} must be >= 0")
     _check_numbers(typed)
+    _check_ranks(typed)
     _check_environment(typed)
     validate_env(typed.env)
     return typed

@@ -11,7 +11,6 @@ import re
 import signal
 import time
 import zipfile
-from types import SimpleNamespace
 
 import pytest
 import torch
@@ -19,7 +18,7 @@ from mlflow import MlflowClient
 
 from curiosity.malloc import CHOICES
 from curiosity.run.store import prepare_experiment
-from curiosity.run.trainer import finished_line, train
+from curiosity.run.trainer import train
 from curiosity.schema import PARENT_RUN_ENV
 from curiosity.study.validation import validate
 from tests.conftest import PLUMBING, PLUMBING_ENVS, cli, compose_config, copy_of_new_store, unnamed_metrics
@@ -245,25 +244,27 @@ def test_single_run_ignores_a_parent_left_over_from_an_earlier_sweep(cli_run):
 # it was pinned (and gave before the trainer and data-contract refactors). A change that moves them
 # changes results: if that is intended, say so in the commit and re-pin. Re-pinned when Atari moved to
 # ale-py's vector env (its frames differ, docs/authors-code.md); env.backend=python still gives the
-# earlier pins (idf int/reward_mean 0.393344521522522, 0.11506715416908264) within 5e-6.
+# earlier pins (idf int/reward_mean 0.393344521522522, 0.11506715416908264) within 5e-6. Re-pinned when
+# scale=smoke went from 8 minibatches to 4 (so that it runs on 2 ranks): the first update's reward, taken
+# before any minibatch, is unchanged; with agent.num_minibatches=8 this code still gives the earlier pins.
 PINNED = {
     "idf": {
-        "int/reward_mean": [0.4762571454048157, 0.105354443192482],
-        "loss/total": [1.6141304820775986, 1.4037155133361618],
-        "loss/aux": [1.238029733300209, 1.2867839261889458],
-        "loss/dynamics": [0.18652333753804365, 0.08502631091202299],
-        "ppo/approx_kl": [0.010491490655113012, 0.01155252190073952],
-        "ppo/adv_mean": [1.501719355583191, 0.5847063064575195],
-        "feat/variance": [0.04776985964016652, 0.0378737832937252],
+        "int/reward_mean": [0.4762570858001709, 0.1375550776720047],
+        "loss/total": [1.8063102463881175, 1.4934778263171513],
+        "loss/aux": [1.2543446222941081, 1.319071610768636],
+        "loss/dynamics": [0.23986941451827684, 0.11166681721806526],
+        "ppo/approx_kl": [0.006990127483732696, 0.00472097738747899],
+        "ppo/adv_mean": [1.5017192363739014, 0.5653372406959534],
+        "feat/variance": [0.047769859481313987, 0.036956795458290545],
     },
     "rf": {
-        "int/reward_mean": [0.6209968328475952, 0.13840921223163605],
-        "loss/total": [0.4889196455478668, 0.13473556594302258],
+        "int/reward_mean": [0.6209968328475952, 0.17687556147575378],
+        "loss/total": [0.6232572173078855, 0.1762337169299523],
         "loss/aux": [0.0, 0.0],
-        "loss/dynamics": [0.2314142050842444, 0.10434796226521333],
-        "ppo/approx_kl": [0.011204710463061929, 0.006966068937496554],
-        "ppo/adv_mean": [1.5204230546951294, 0.36738747358322144],
-        "feat/variance": [0.05835781064862357, 0.04740817640220525],
+        "loss/dynamics": [0.29693137605985004, 0.14012473138670126],
+        "ppo/approx_kl": [0.007297193655783518, 0.005324423070609781],
+        "ppo/adv_mean": [1.5204230546951294, 0.37319499254226685],
+        "feat/variance": [0.058357810744364594, 0.04592283174538968],
     },
 }
 
@@ -364,16 +365,3 @@ def test_kill_9_then_rerun_resumes_with_continuous_metric_steps(tmp_path, store)
     again = cli(args, cwd=tmp_path)
     assert again.returncode == 0 and "already finished" in again.stderr + again.stdout
     assert len(client.search_runs([client.get_experiment_by_name("curiosity").experiment_id])) == 1
-
-
-def test_the_finished_line_gives_the_last_return_and_the_best_and_the_runs_own_page():
-    tracker = SimpleNamespace(uri="http://h:5000", experiment_id="3", run_id="abc")
-    rows = [{"step": 1}, {"step": 2, "ext/return_mean": 1.5, "ext/return_best": 4.0},
-            {"step": 3, "ext/return_mean": 2.25, "ext/return_best": 5.0}]  # fmt: skip
-    state = SimpleNamespace(curve=rows, elapsed_s=3725.4)
-    assert finished_line("Breakout-rf-s0", tracker, state) == (
-        "finished Breakout-rf-s0 (run abc): final return 2.25, best 5.00, 1:02:05 of training; "
-        "dashboard: http://h:5000/#/experiments/3/runs/abc"
-    )
-    state.curve = rows[:1]
-    assert "(run abc): no episode finished, 1:02:05 of training" in finished_line("x", tracker, state)

@@ -126,6 +126,12 @@ def test_every_number_of_the_schema_refuses_what_cannot_work(compose_cfg, family
         ("device=tpu", r"device='tpu'; valid: auto, cpu, cuda"),
         ("tracking.uri=ftp://host/store", r"tracking.uri has an unknown scheme 'ftp'; valid: sqlite://, http://"),
         ("init_from=/nowhere/ckpt.pt", r"init_from='/nowhere/ckpt.pt': no such checkpoint file"),
+        ("distributed.procs=0", r"distributed.procs=0; valid: 1 \(one process\) or more"),
+        (
+            "distributed.procs=3",
+            r"scale.num_envs=8 does not divide among 3 ranks into agent.num_minibatches=4 "
+            r"minibatches each; valid rank counts: \[1, 2\]",
+        ),  # fmt: skip
         (
             "scale.num_envs=4000000 scale.total_steps=64000000",
             r"scale.num_envs=4000000 x scale.num_steps=16 needs at least \d+\.\d GiB",
@@ -172,3 +178,12 @@ def test_a_command_line_that_does_not_compose_exits_2_and_creates_nothing(tmp_pa
     with pytest.raises(ConfigError, match="no such run: the store .* does not exist yet"):
         train(validate(compose_cfg(["scale=smoke", "env_workers=0", "init_from=" + "ab" * 16])))
     assert not (tmp_path / "mlflow.db").exists()
+
+
+def test_ranks_asked_for_twice_are_refused(compose_cfg, monkeypatch):
+    monkeypatch.setenv("WORLD_SIZE", "2")  # a process torchrun started
+    with pytest.raises(ConfigError, match=r"distributed.procs=2 in a process that is already one of 2 ranks"):
+        validate(compose_cfg(["scale=smoke", "distributed.procs=2"]))
+    with pytest.raises(ConfigError, match=r"does not divide among 2 ranks"):
+        validate(compose_cfg(["scale=smoke", "agent.num_minibatches=8"]))
+    assert validate(compose_cfg(["scale=smoke"])).distributed.procs == 1  # torchrun's 2 ranks of 4 envs each
