@@ -28,7 +28,8 @@ def collective(what: str):
         yield
     except (RuntimeError, ConnectionError) as err:  # DistBackendError, DistNetworkError, gloo's read errors
         first = str(err).splitlines()[0][:300] if str(err) else type(err).__name__
-        raise RankLost(f"rank lost: {what} failed ({first})") from err
+        raise RankLost(f"rank lost: {what} failed ({first}): another rank of the run stopped or cannot be reached; "
+                       "run the same command again: it resumes from the last checkpoint") from err  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -14,8 +14,11 @@ import logging
 import os
 import pickle
 import signal
+import sys
+import tempfile
 from collections.abc import Callable
 from dataclasses import replace
+from pathlib import Path
 from typing import Literal, TypeVar, overload
 
 import torch
@@ -119,29 +122,41 @@ def spawn(cfg: Config, parent_run_id: str | None, train: Callable) -> Outcome:
     one = replace(cfg, distributed=replace(cfg.distributed, procs=1), threads=max(1, cfg.threads // procs),
                   env_workers=max(0, cfg.env_workers // procs) if cfg.env_workers > 0 else cfg.env_workers)  # fmt: skip
     log_file = next((h.baseFilename for h in logging.getLogger().handlers if isinstance(h, logging.FileHandler)), None)
-    try:
-        results = elastic_launch(launch, spawned_rank)(one, parent_run_id, train, log_file)
-    except SignalException as err:  # the launcher's own SIGTERM: it passed it on, and rank 0 checkpointed
-        raise Preempted(f"{signal.Signals(err.sigval).name}: preempted; resumable from its last checkpoint") from None
-    except ChildFailedError as err:
-        raise RankLost(f"rank lost: {failure(err)}; run the same command again: it resumes from the last "
-                       "checkpoint") from None  # fmt: skip
-    kind, value = results[0]
-    if kind == "stop":
-        raise value
-    return value
+    with tempfile.TemporaryDirectory(prefix="curiosity-stops-") as stops:
+        try:
+            return elastic_launch(launch, spawned_rank)(one, parent_run_id, train, log_file, stops)[0]
+        except SignalException as err:  # the launcher's own SIGTERM: it passed it on, and rank 0 checkpointed
+            raise Preempted(
+                f"{signal.Signals(err.sigval).name}: preempted; resumable from its last checkpoint"
+            ) from None
+        except ChildFailedError as err:
+            stop = rank_stop(stops, 0)
+            if stop is None or any(f.exitcode < 0 for f in err.failures.values()):  # a signal killed a rank
+                raise RankLost(f"rank lost: {failure(err)}; run the same command again: it resumes from the last "
+                               "checkpoint") from None  # fmt: skip
+            raise stop from None  # rank 0's own words: preempted, a lost peer, bad input, ...
 
 
 def failure(err) -> str:
-    """Which rank ended first, and how (a signal by name)."""
-    rank, info = err.get_first_failure()
+    """Which rank ended, and how: one a signal killed if any (the others stopped because of it), by name."""
+    rank, info = min(err.failures.items(), key=lambda kv: (kv[1].exitcode >= 0, kv[1].timestamp))
     how = (f"ended by {signal.Signals(-info.exitcode).name}" if info.exitcode < 0
            else f"exited with status {info.exitcode}")  # fmt: skip
     return f"rank {rank} (pid {info.pid}) {how}"
 
 
-def spawned_rank(cfg: Config, parent_run_id: str | None, train: Callable, log_file: str | None):
-    """One rank that distributed.procs started: its log like the launcher's, its stop returned, not raised."""
+def rank_stop(stops: str, rank: int) -> BaseException | None:
+    path = Path(stops) / f"rank{rank}.stop"
+    return pickle.loads(path.read_bytes()) if path.exists() else None
+
+
+def spawned_rank(cfg: Config, parent_run_id: str | None, train: Callable, log_file: str | None, stops: str):
+    """One rank that distributed.procs started: its log like the launcher's, its result returned.
+
+    A stop (a signal, a lost rank, bad input) is written to `stops` for the launcher and the process
+    exits with the stop's status at once: returning would wait for the launcher to read the result,
+    which it never does once a rank failed or it is shutting down (it then kills the rank after 30 s).
+    """
     from curiosity import process
 
     process.configure()
@@ -151,8 +166,14 @@ def spawned_rank(cfg: Config, parent_run_id: str | None, train: Callable, log_fi
     logging.basicConfig(level=logging.INFO, handlers=handlers,
                         format="[%(asctime)s][%(name)s][%(levelname)s] - %(message)s")  # fmt: skip
     try:
-        return "done", train(cfg, parent_run_id)
+        return train(cfg, parent_run_id)
     except BaseException as err:
-        if how_it_stops(err) is None:
+        stop = how_it_stops(err)
+        if stop is None:
             raise  # a bug: its traceback is in this rank's log, and the launcher reports it
-        return "stop", portable(err) if isinstance(err, Exception) else err
+        sent = portable(err) if isinstance(err, Exception) else type(err)(*err.args)  # without submitit's handler
+        (Path(stops) / f"rank{os.environ.get('RANK', 0)}.stop").write_bytes(pickle.dumps(sent))
+        logging.shutdown()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(stop.exit_code)

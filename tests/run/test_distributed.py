@@ -6,11 +6,13 @@ same run as `distributed.procs=2`."""
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 from mlflow import MlflowClient
@@ -81,9 +83,10 @@ def test_two_ranks_train_one_run_that_survives_a_preemption_and_a_killed_rank(tm
     os.kill(ranks[1], signal.SIGKILL)
     killed = time.monotonic()
     out = proc.communicate(timeout=120)[0]
-    assert time.monotonic() - killed < RANK_EXITS_WITHIN_S
+    assert time.monotonic() - killed < RANK_EXITS_WITHIN_S, out[-3000:]
     assert proc.returncode == 76, out[-3000:]
-    assert "resumed from update" in out and "rank lost: rank 1 (pid" in out and "SIGKILL" in out
+    # The launcher names rank 1 and its signal if it saw that death first, else rank 0 says what failed.
+    assert "resumed from update" in out and re.search(r"rank lost: (rank 1 \(pid \d+\) ended by SIGKILL|.*failed)", out)
     _, run = only_run(store)
     assert run.info.status == "KILLED" and "rank lost" in run.data.tags[STOP_REASON_TAG]
     kept = update_of(run.data.tags[CHECKPOINT_TAG])
@@ -135,9 +138,11 @@ def test_an_error_that_cannot_travel_to_the_other_ranks_goes_as_its_message():
     assert portable(None) is None and isinstance(portable(ValueError("x")), ValueError)
 
 
-def test_a_failed_rank_is_named_with_its_signal():
-    info = type("Failure", (), {"exitcode": -9, "pid": 42})()
-    err = type("Err", (), {"get_first_failure": lambda self: (1, info)})()
+def test_the_rank_a_signal_killed_is_named_rather_than_the_one_that_stopped_because_of_it():
+    def ended(exitcode, pid, timestamp):
+        return SimpleNamespace(exitcode=exitcode, pid=pid, timestamp=timestamp)
+
+    err = SimpleNamespace(failures={0: ended(76, 41, 1), 1: ended(-9, 42, 2)})
     assert failure(err) == "rank 1 (pid 42) ended by SIGKILL"
-    info.exitcode = 3
-    assert failure(err) == "rank 1 (pid 42) exited with status 3"
+    err.failures = {0: ended(2, 41, 1), 1: ended(2, 42, 0)}
+    assert failure(err) == "rank 1 (pid 42) exited with status 2"
