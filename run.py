@@ -97,8 +97,23 @@ def stopped(err: BaseException, typed) -> str:
         raise err  # Ctrl-C stops the whole sweep
     if isinstance(err, Preempted) and err.requeue is not None:
         log.info("checkpoint saved; submitit requeues the job, which resumes the run")
-        err.requeue(signal.SIGUSR2, None)  # requeues the SLURM job, then exits
+        requeue(err.requeue)
     return outcome
+
+
+def requeue(handler) -> None:
+    """submitit's handler: `scontrol requeue`, then exit. SLURM stops a requeued job's processes with
+    SIGTERM, and that can reach the `scontrol` still waiting for its answer: then the requeue was taken,
+    and the job exits as submitit's handler would have."""
+    import subprocess
+
+    try:
+        handler(signal.SIGUSR2, None)  # requeues the SLURM job, then exits
+    except subprocess.CalledProcessError as failed:
+        if failed.returncode != -signal.SIGTERM:
+            raise
+        log.info("SLURM took the job back for its requeue (it stopped `scontrol requeue` on the way)")
+        sys.exit(-1)
 
 
 def message(err: BaseException) -> str:

@@ -39,10 +39,14 @@ def join(cfg: Config) -> World:
     """This process' place in the run: SOLO, or a rank of the process group the launcher started."""
     if launched_ranks() == 1:
         return SOLO
-    if "WORLD_SIZE" not in os.environ:  # srun: SLURM's variables, in the names torch reads
+    if "WORLD_SIZE" not in os.environ:  # srun: SLURM's variables in the names torch reads (MASTER_ADDR kept if set)
         from submitit.helpers import TorchDistributedEnvironment
 
-        TorchDistributedEnvironment().export(set_cuda_visible_devices=False)
+        slurm = TorchDistributedEnvironment()
+        for key, value in {"MASTER_ADDR": slurm.master_addr, "MASTER_PORT": slurm.master_port, "RANK": slurm.rank,
+                           "WORLD_SIZE": slurm.world_size, "LOCAL_RANK": slurm.local_rank,
+                           "LOCAL_WORLD_SIZE": slurm.local_world_size}.items():  # fmt: skip
+            os.environ.setdefault(key, str(value))
     local_rank = int(os.environ.get("LOCAL_RANK", 0))
     device = resolve_device(cfg.device, local_rank)
     if device.type == "cuda":

@@ -60,6 +60,7 @@ class JobCost:
     steps: int  # agent steps still to train (0 when finished)
     cpu: Speed | None
     gpu: Speed | None
+    ranks: int = 1  # processes the run trains on (docs/distributed.md): each at the measured speed of its share
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -67,7 +68,7 @@ class JobCost:
     @classmethod
     def from_dict(cls, data: dict) -> JobCost:
         speed = lambda d: Speed(**d) if d else None  # noqa: E731
-        return cls(data["steps"], speed(data["cpu"]), speed(data["gpu"]))
+        return cls(data["steps"], speed(data["cpu"]), speed(data["gpu"]), data.get("ranks", 1))
 
 
 def settings(cfg: Config) -> tuple:
@@ -78,8 +79,8 @@ def settings(cfg: Config) -> tuple:
     return (cfg.env.kind, cfg.feat.kind if learning else "none", cfg.agent.name, *map(str, values))
 
 
-def job_cost(cfg: Config, uri: str, key: str, state: RunState) -> JobCost:
-    """Steps still to train for a job in `state` (new, resumable or finished), and its speeds."""
+def job_cost(cfg: Config, uri: str, key: str, state: RunState, ranks: int = 1) -> JobCost:
+    """Steps still to train for a job in `state` (new, resumable or finished) on `ranks` processes, and its speeds."""
     steps = cfg.scale.total_steps
     if state == RunState.FINISHED:
         steps = 0
@@ -88,7 +89,7 @@ def job_cost(cfg: Config, uri: str, key: str, state: RunState) -> JobCost:
     speed_key, malloc = settings(cfg), process.MALLOC
     cpu = store_speed(uri, cfg.tracking.experiment, speed_key, False, malloc) or table_speed(speed_key, False, malloc)
     gpu = store_speed(uri, cfg.tracking.experiment, speed_key, gpu=True) or table_speed(speed_key, gpu=True)
-    return JobCost(steps, cpu, gpu)
+    return JobCost(steps, cpu, gpu, ranks)
 
 
 def done_steps(uri: str, experiment: str, key: str) -> int:
@@ -143,6 +144,8 @@ def benchmark_rows(path: Path = BENCHMARK_DATA) -> list[dict]:
     for line in path.read_text().splitlines():
         if line.strip():
             run = json.loads(line)
+            if run.get("benchmark", "throughput") != "throughput":
+                continue  # benchmarks/distributed.py's: ranks, not a setting's speed
             where = {"when": run["when"], "cores": run["machine"]["cores"], "gpu": run["machine"]["gpu"]}
             setup = run["settings"] | {"malloc": run["settings"]["malloc"] or UNTAGGED_MALLOC}
             rows += [setup | where | row for row in run["rows"]]
@@ -205,6 +208,21 @@ NO_CPU_SPEED = "estimate: this machine: no throughput measured for these setting
 NO_GPU_SPEED = "estimate: per GPU: no GPU throughput measured here yet (benchmarks/gpu_check.sh records one)"
 
 
+def _on_ranks(todo: list[JobCost], kind: str) -> list[str]:
+    """Runs on several ranks: each rank steps its share at the measured speed on as many cores (or a GPU)
+    as the speed was measured on, so a run's wall time is its share's (data-parallel scaling assumed)."""
+    lines = []
+    for ranks in sorted({c.ranks for c in todo if c.ranks > 1}):
+        runs = [c for c in todo if c.ranks == ranks and (c.cpu if kind == "cpu" else c.gpu) is not None]
+        if runs:
+            speed = runs[0].cpu if kind == "cpu" else runs[0].gpu
+            assert speed is not None
+            each = max(c.steps for c in runs) / speed.sps / ranks / 3600
+            per = f"{_count(speed.cores, 'core')} each" if kind == "cpu" else "a GPU each"
+            lines.append(f"  {_count(len(runs), 'run')} on {ranks} ranks ({per}): about {_hours(each)} h a run")
+    return lines
+
+
 def _count(n: int, word: str) -> str:
     return f"{n} {word}" + "s" * (n != 1)
 
@@ -247,6 +265,7 @@ def grid_cost(costs: list[JobCost], cores: int, jobs: int | None = None) -> list
             lines.append(f"estimate: per GPU: {_hours(hours)} GPU-hours")
         for speed, steps in groups.items():
             lines.append(f"  {_count(len(steps), 'run')} at {speed.sps:,.0f} steps/s a job, from {speed.source}")
+        lines += _on_ranks(todo, kind)
         if unpriced:
             lines.append(f"  {_count(unpriced, 'run')} not counted: no throughput measured for their settings")
     return lines

@@ -44,6 +44,7 @@ from curiosity.schema import (
 from curiosity.study.cores import cpu_share, is_multirun
 from curiosity.study.estimate import JobCost, grid_cost, job_cost
 from curiosity.study.grid import describe_sweep, each_value_composes, sweep_key, sweeper_params
+from curiosity.study.validation import world_size
 
 log = logging.getLogger(__name__)
 
@@ -67,8 +68,10 @@ def dry_run(cfg: Config) -> tuple[RunState, JobCost]:
     key = run_key(cfg)
     uri = tracking_uri(cfg.tracking)
     state = lookup_state(uri, cfg.tracking.experiment, key)
-    cost = job_cost(cfg, uri, key, state)
-    lines = [f"dry-run {describe(cfg)} scale={cfg.scale.name} run_key={key} state={state}"]
+    ranks = world_size(cfg)
+    cost = job_cost(cfg, uri, key, state, ranks)
+    on = f" ranks={ranks}" if ranks > 1 else ""
+    lines = [f"dry-run {describe(cfg)} scale={cfg.scale.name}{on} run_key={key} state={state}"]
     if not is_multirun():
         lines += grid_cost([cost], available_cores())
     # One write: parallel jobs share stdout, and print() writes the text and its newline apart.

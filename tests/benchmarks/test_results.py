@@ -12,4 +12,5 @@ def test_results_md_is_generated_from_the_data_the_estimate_reads(monkeypatch):
 
     assert recorded.DATA == BENCHMARK_DATA  # what the benchmarks record is what dry runs read
     assert (ROOT / "benchmarks" / "RESULTS.md").read_text() == recorded.render(recorded.entries())  # not by hand
-    assert len(benchmark_rows()) == sum(len(run["rows"]) for run in recorded.entries()) > 0
+    speeds = [run for run in recorded.entries() if run.get("benchmark", "throughput") == "throughput"]
+    assert len(benchmark_rows()) == sum(len(run["rows"]) for run in speeds) > 0  # not distributed.py's rank rows

@@ -119,3 +119,22 @@ def test_a_signal_checkpoints_within_seconds_and_the_rerun_resumes(tmp_path, sto
     client, after = only_run(store)
     assert after.info.status == "FINISHED" and STOP_REASON_TAG not in after.data.tags
     assert steps_of(client, run.info.run_id) == [128 * k for k in range(1, 25)]
+
+
+def test_a_requeue_whose_scontrol_the_requeue_itself_stopped_still_exits_as_submitit_would():
+    import subprocess
+
+    import run
+
+    def stopped_by_slurm(signum, frame):  # what submitit's handler meets when SLURM takes the job back first
+        subprocess.check_call(["sh", "-c", "kill -TERM $$"])
+
+    with pytest.raises(SystemExit) as exited:
+        run.requeue(stopped_by_slurm)
+    assert exited.value.code == -1
+
+    def refused(signum, frame):  # scontrol said no: that is not a requeue
+        subprocess.check_call(["sh", "-c", "exit 1"])
+
+    with pytest.raises(subprocess.CalledProcessError):
+        run.requeue(refused)

@@ -168,6 +168,23 @@ def test_submitit_slurm_launcher_on_a_one_node_cluster(slurm, tmp_path, store):
     assert "submitit INFO" in logs  # the jobs ran under submitit's SLURM job environment
 
 
+def test_a_slurm_job_of_two_tasks_trains_one_run_on_two_ranks(slurm, tmp_path, store):
+    # Each task is a rank (srun's SLURM_PROCID); their rendezvous stays on the loopback interface.
+    env = {**slurm, "MLFLOW_TRACKING_URI": store, "MASTER_ADDR": "127.0.0.1", "GLOO_SOCKET_IFNAME": "lo"}
+    args = ["-m", "scale=smoke", "progress=false", *SLURM, "hydra.launcher.tasks_per_node=2",
+            "hydra.launcher.timeout_min=10"]  # fmt: skip
+    out = subprocess.run([sys.executable, str(ROOT / "run.py"), *args], cwd=tmp_path, env=env, capture_output=True,
+                         text=True, timeout=280)  # fmt: skip
+    assert out.returncode == 0, out.stderr[-3000:]
+    client, [parent], [run] = runs_in(store, "curiosity")
+    assert run.info.status == "FINISHED" and run.data.params["distributed.world_size"] == "2"
+    assert run.data.params["distributed.envs_per_rank"] == "4"
+    assert steps_of(client, run.info.run_id) == [128, 256]  # each step once: rank 0 alone logs
+    assert "sweep: 1 jobs: 1 finished" in out.stdout  # one job, its outcome recorded once (by rank 0)
+    logs = "".join(p.read_text() for p in tmp_path.rglob("*_log.out"))
+    assert logs.count("finished Breakout-rf-s0") == 1
+
+
 def test_submitit_requeues_a_preempted_slurm_job_which_resumes_from_its_checkpoint(slurm, tmp_path, store):
     sweep = tmp_path / "sweep"
     args = ["-m", "scale=smoke", *PLUMBING, "scale.total_steps=1536", "checkpoint_minutes=60", "progress=false", *SLURM,

@@ -118,6 +118,16 @@ def test_grid_cost_counts_core_hours_and_gpu_hours():
     assert grid_cost([JobCost(0, None, None)], cores=2) == ["estimate: 1 job, 1 finished, 0 to train: 0 agent steps"]
 
 
+def test_a_run_on_several_ranks_is_priced_at_its_shares_speed_on_each():
+    cpu = Speed(250.0, 2, "here")
+    lines = grid_cost([JobCost(36_000_000, cpu, None, ranks=4)], cores=2)
+    # The same core-hours (36e6 / 250 / 3600 x 2 cores = 80), in a quarter of one job's wall time: 40 h / 4.
+    assert lines[1] == "estimate: this machine: 40.0 h on its 2 cores (80.0 core-hours)"
+    assert lines[3] == "  1 run on 4 ranks (2 cores each): about 10.0 h a run"
+    assert JobCost.from_dict(JobCost(1, cpu, None, ranks=4).to_dict()).ranks == 4
+    assert JobCost.from_dict({"steps": 1, "cpu": None, "gpu": None}).ranks == 1  # outcomes from before ranks
+
+
 def _run(client, experiment_id, cfg, sps, status="FINISHED", hardware="cpu", key=None, cores="2", malloc=None,
          **params):  # fmt: skip
     """A run as the trainer records one, written through MLflow's public client."""
