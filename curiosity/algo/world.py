@@ -50,13 +50,14 @@ class World:
     # -- statistics over the whole batch -----------------------------------------------------------
 
     def sum(self, values: torch.Tensor) -> torch.Tensor:
-        """Element-wise sum over the ranks (float64 keeps the order of the partial sums from mattering)."""
+        """Element-wise sum over the ranks (float64 keeps the order of the partial sums from mattering), on
+        the backend's device (NCCL takes GPU tensors only) and back."""
         if self.size == 1:
             return values
-        total = values.detach().double().clone()
+        total = values.detach().to(self.device(), torch.float64, copy=True)
         with collective("an all-reduce"):
             dist.all_reduce(total)
-        return total.to(values.dtype)
+        return total.to(values.device, values.dtype)
 
     def mean(self, x: torch.Tensor) -> torch.Tensor:
         """The mean of x over every rank's elements (each rank holds as many)."""
