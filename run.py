@@ -10,6 +10,7 @@ import os
 import signal
 import sys
 import traceback
+from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig
@@ -40,7 +41,10 @@ register_configs()
 log = logging.getLogger("curiosity")
 
 
-@hydra.main(version_base="1.3", config_path="conf", config_name="config")
+CONFIG_PATH, CONFIG_NAME = "conf", "config"
+
+
+@hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name=CONFIG_NAME)
 def main(cfg: DictConfig) -> str:
     process.configure()  # once per process: a no-op where the import above already did it
     register_configs()
@@ -137,7 +141,18 @@ def bad_composition() -> None:
     sys.exit(EXIT_BAD_INPUT)
 
 
+def preview_sweep() -> bool:
+    """A sweep's dry run, in seconds rather than Hydra's per-job compositions (curiosity/study/preview.py)."""
+    from curiosity.study.preview import asks_for_a_dry_run, preview
+
+    if not asks_for_a_dry_run(sys.argv[1:]):
+        return False
+    return preview(sys.argv[1:], Path(__file__).resolve(), CONFIG_PATH, CONFIG_NAME)
+
+
 if __name__ == "__main__":
+    if preview_sweep():
+        sys.exit(0)
     # An unknown option (feat=nope), a value of the wrong type (feat.dim=abc), a sweep file that does not
     # exist: Hydra says which, and the valid choices, then exits 1; the status is the bad-input one.
     try:

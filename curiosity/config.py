@@ -109,6 +109,12 @@ class VideoConfig:
     max_steps: int = 1000  # agent steps; at 15 fps (60 Hz / frame skip 4) about a minute
 
 
+class RankLost(RuntimeError):
+    """A collective failed: another rank of the run died, hung past distributed.timeout_s, or cannot be reached.
+
+    Here, with the settings, because the trainer's collectives raise it and every layer's stops name it."""
+
+
 @dataclass
 class DistributedConfig:
     """One run on several processes (docs/distributed.md). Under torchrun or srun the launcher says how

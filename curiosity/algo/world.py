@@ -16,9 +16,7 @@ from dataclasses import dataclass
 import torch
 from torch import distributed as dist
 
-
-class RankLost(RuntimeError):
-    """A collective failed: another rank of the run died, hung past distributed.timeout_s, or cannot be reached."""
+from curiosity.config import RankLost
 
 
 @contextlib.contextmanager

@@ -55,7 +55,7 @@ def validate(cfg: AntConfig) -> None:
             f"env.camera_distance={cfg.camera_distance} must be > 0, env.camera_pitch={cfg.camera_pitch} within "
             f"(-90, 90) degrees and env.max_episode_steps={cfg.max_episode_steps} >= 1"
         )
-    check_renderer("env=ant", lambda: make_env(cfg))
+    check_renderer("env=ant", cfg, lambda: make_env(cfg))
 
 
 def label(cfg: AntConfig) -> str:

@@ -44,11 +44,19 @@ def validate(cfg: JugglingConfig) -> None:
             f"env.substeps={cfg.substeps}, env.max_lost={cfg.max_lost} and "
             f"env.max_episode_steps={cfg.max_episode_steps} must be >= 1"
         )
-    check_renderer("env=juggling", lambda: make_env(cfg))
+    check_renderer("env=juggling", cfg, lambda: make_env(cfg))
 
 
-def check_renderer(name: str, make) -> None:
-    """Build the env and draw one frame now, so that PyBullet missing or failing fails before training."""
+_RENDERED: set[str] = set()  # the env configs that have drawn a frame in this process
+
+
+def check_renderer(name: str, cfg, make) -> None:
+    """Build the env and draw one frame now, so that PyBullet missing or failing fails before training.
+
+    Once a process for each env config (a sweep's dry run validates every seed's job): one that drew a
+    frame draws it again; a failure is not remembered."""
+    if repr(cfg) in _RENDERED:
+        return
     try:
         env = make()
         env.reset(seed=0)
@@ -57,6 +65,7 @@ def check_renderer(name: str, make) -> None:
         raise ConfigError(f"{name} needs PyBullet ({err}); run `bash install.sh`") from None
     except Exception as err:  # pybullet.error: the physics server or the TinyRenderer could not start
         raise ConfigError(f"{name}: PyBullet could not start or render ({type(err).__name__}: {err})") from None
+    _RENDERED.add(repr(cfg))
 
 
 def label(cfg: JugglingConfig) -> str:

@@ -30,6 +30,8 @@ from gymnasium import spaces  # noqa: E402
 from miniworld.entity import Box, ImageFrame  # noqa: E402
 from miniworld.miniworld import MiniWorldEnv  # noqa: E402
 from miniworld.opengl import Texture  # noqa: E402
+from miniworld.utils import get_file_path  # noqa: E402
+from pyglet import gl  # noqa: E402
 
 GRID = 3
 WALL_TEXTURES = (
@@ -49,12 +51,54 @@ class TVScreen(ImageFrame):
         return False
 
 
+def rgba_bytes(image: pyglet.image.ImageData) -> bytes:
+    """What `image.get_data("RGBA", width * 4)` returns (a missing channel is the first one, as pyglet
+    fills it), converted by numpy: pyglet 1.5 swizzles with a regex substitution per pixel, seconds
+    for each of MiniWorld's textures, a dozen of which every process that builds a maze loads."""
+    fmt, pitch = image.format, image.pitch
+    rows = np.frombuffer(image.get_data(fmt, pitch), np.uint8).reshape(image.height, abs(pitch))  # as decoded
+    pixels = rows[:, : image.width * len(fmt)].reshape(image.height, image.width, len(fmt))  # rows may be padded
+    if pitch < 0:  # top row first: RGBA at a positive pitch runs from the bottom row
+        pixels = pixels[::-1]
+    return np.ascontiguousarray(pixels[..., [fmt.index(c) if c in fmt else 0 for c in "RGBA"]]).tobytes()
+
+
+def load_texture(path: str) -> pyglet.image.Texture:
+    """miniworld.opengl.Texture.load, with the RGBA pixels of `rgba_bytes`."""
+    image = pyglet.image.load(path)
+    tex = image.get_texture()
+    gl.glEnable(tex.target)
+    gl.glBindTexture(tex.target, tex.id)
+    data = image.get_image_data()
+    gl.glTexImage2D(gl.GL_TEXTURE_2D, 0, gl.GL_RGB, data.width, data.height, 0, gl.GL_RGBA, gl.GL_UNSIGNED_BYTE,
+                    rgba_bytes(data))  # fmt: skip
+    gl.glHint(gl.GL_GENERATE_MIPMAP_HINT, gl.GL_NICEST)
+    gl.glGenerateMipmap(gl.GL_TEXTURE_2D)
+    gl.glTexParameteri(gl.GL_TEXTURE_2D, gl.GL_TEXTURE_MAG_FILTER, gl.GL_LINEAR)
+    gl.glTexParameteri(gl.GL_TEXTURE_2D, gl.GL_TEXTURE_MIN_FILTER, gl.GL_LINEAR_MIPMAP_LINEAR)
+    gl.glBindTexture(gl.GL_TEXTURE_2D, 0)
+    return tex
+
+
+def cached_texture(path: str, name: str) -> Texture:
+    """The texture at `path` in MiniWorld's own cache (where Texture.get looks first), loaded by `load_texture`."""
+    if path not in Texture.tex_cache:
+        Texture.tex_cache[path] = Texture(load_texture(path), name)
+    return Texture.tex_cache[path]
+
+
 def _channel_texture(name: str) -> Texture:
-    path = Path(miniworld.__file__).parent / "textures" / "portraits" / f"{name}.png"
-    key = str(path)
-    if key not in Texture.tex_cache:
-        Texture.tex_cache[key] = Texture(Texture.load(key), name)
-    return Texture.tex_cache[key]
+    return cached_texture(str(Path(miniworld.__file__).parent / "textures" / "portraits" / f"{name}.png"), name)
+
+
+def _cache_textures(names: set[str]) -> None:
+    """Every file Texture.get may pick for these names (its domain randomisation), ahead of it."""
+    for name in names:
+        for i in range(1, 10):
+            path = get_file_path("textures", f"{name}_{i}", "png")
+            if not os.path.exists(path):
+                break
+            cached_texture(path, name)
 
 
 class NineRoomMaze(MiniWorldEnv):
@@ -110,6 +154,9 @@ class NineRoomMaze(MiniWorldEnv):
                 self.connect_rooms(
                     room, self.maze_rooms[number + GRID - 1], min_x=mid_x - half, max_x=mid_x + half, max_y=2.2
                 )
+        # Before the first place_entity, which builds every room's static data and so loads its textures.
+        _cache_textures({r.wall_tex_name for r in self.rooms} | {r.floor_tex_name for r in self.rooms}
+                        | {r.ceil_tex_name for r in self.rooms} | ({"white"} if self.tv else set()))  # fmt: skip
         goal_x, _, goal_z, _ = self.room_bounds(GRID * GRID)
         centre = self.room_size / 2
         self.goal = self.place_entity(Box(color="red"), pos=np.array([goal_x + centre, 0, goal_z + centre]), dir=0.0)

@@ -11,8 +11,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from enum import StrEnum
 
-from curiosity.algo.world import RankLost
-from curiosity.config import ConfigError
+from curiosity.config import ConfigError, RankLost
 
 
 class RunInProgress(RuntimeError):

@@ -13,6 +13,7 @@ import fcntl
 import logging
 from enum import StrEnum
 from pathlib import Path
+from typing import Any
 
 import requests
 from mlflow import MlflowClient
@@ -110,6 +111,11 @@ def find_run(client: MlflowClient, experiment_id: str, run_key: str):
     runs = client.search_runs(
         [experiment_id], f"tags.{RUN_KEY_TAG} = '{run_key}'", order_by=["attributes.start_time DESC"], max_results=50
     )
+    return state_of(runs)
+
+
+def state_of(runs: list) -> tuple[RunState, Any]:
+    """(state, run) of one run_key's runs, newest first."""
     finished = [r for r in runs if r.info.status == "FINISHED"]
     if finished:
         return RunState.FINISHED, finished[0]
@@ -146,3 +152,23 @@ def lookup_run(uri: str, experiment: str, run_key: str):
 
 def lookup_state(uri: str, experiment: str, run_key: str) -> RunState:
     return lookup_run(uri, experiment, run_key)[0]
+
+
+def lookup_states(uri: str, experiment: str, run_keys: list[str]) -> dict[str, RunState]:
+    """`lookup_state` of many run_keys at once: one search of the experiment, not one per key."""
+    db = sqlite_path(uri)
+    if db is not None and not db.exists():
+        return dict.fromkeys(run_keys, RunState.NEW)
+    client = MlflowClient(uri)
+    exp = client.get_experiment_by_name(experiment)
+    runs: dict[str, list] = {key: [] for key in run_keys}
+    token, newest_first = None, ["attributes.start_time DESC"]
+    while exp is not None:
+        query = f"tags.{RUN_KEY_TAG} != ''"
+        page = client.search_runs([exp.experiment_id], query, order_by=newest_first, max_results=5000, page_token=token)
+        for run in page:
+            runs.get(run.data.tags[RUN_KEY_TAG], []).append(run)
+        token = page.token
+        if not token:
+            break
+    return {key: state_of(found)[0] for key, found in runs.items()}

@@ -63,21 +63,26 @@ def describe(cfg: Config) -> str:
 def dry_run(cfg: Config) -> tuple[RunState, JobCost]:
     """One line: what this job is and what a real launch would do with it, and what it would cost.
 
-    Creates nothing. A single run prints its estimate here; a sweep's is summed at its end.
+    Creates nothing. A single run prints its estimate here; a sweep's is summed at its end. A sweep's
+    dry run from the command line takes curiosity/study/preview.py's path instead, to the same lines.
     """
-    key = run_key(cfg)
-    uri = tracking_uri(cfg.tracking)
-    state = lookup_state(uri, cfg.tracking.experiment, key)
-    ranks = world_size(cfg)
-    cost = job_cost(cfg, uri, key, state, ranks)
-    on = f" ranks={ranks}" if ranks > 1 else ""
-    lines = [f"dry-run {describe(cfg)} scale={cfg.scale.name}{on} run_key={key} state={state}"]
+    state = lookup_state(tracking_uri(cfg.tracking), cfg.tracking.experiment, run_key(cfg))
+    line, cost = dry_run_line(cfg, state)
+    lines = [line]
     if not is_multirun():
         lines += grid_cost([cost], available_cores())
     # One write: parallel jobs share stdout, and print() writes the text and its newline apart.
     sys.stdout.write("".join(line + "\n" for line in lines))
     sys.stdout.flush()
     return state, cost
+
+
+def dry_run_line(cfg: Config, state: RunState) -> tuple[str, JobCost]:
+    """A job's dry-run line, and its cost, given what the store holds for its run_key."""
+    key, uri, ranks = run_key(cfg), tracking_uri(cfg.tracking), world_size(cfg)
+    cost = job_cost(cfg, uri, key, state, ranks)
+    on = f" ranks={ranks}" if ranks > 1 else ""
+    return f"dry-run {describe(cfg)} scale={cfg.scale.name}{on} run_key={key} state={state}", cost
 
 
 def parent_run_id() -> str | None:
@@ -163,6 +168,17 @@ def scrub_hydra_files() -> None:
             pass
 
 
+def summary(outcomes: list[dict]) -> list[str]:
+    """The sweep's count of its jobs' outcomes (in job order); for a dry run, what the grid would cost,
+    each run once (a random baseline crossed with feats is one run)."""
+    counts: dict[str, int] = {}
+    for outcome in outcomes:
+        counts[outcome["status"]] = counts.get(outcome["status"], 0) + 1
+    lines = [f"sweep: {len(outcomes)} jobs: {', '.join(f'{n} {status}' for status, n in sorted(counts.items()))}"]
+    costs = {o["run_key"]: JobCost.from_dict(o["cost"]) for o in outcomes if "cost" in o}
+    return lines + (grid_cost(list(costs.values()), available_cores(), len(outcomes)) if costs else [])
+
+
 class SweepCallback(Callback):
     """Before the jobs: create the store once and the sweep's parent run. After: list what failed."""
 
@@ -220,15 +236,8 @@ class SweepCallback(Callback):
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
         outcomes = [json.loads(p.read_text()) for p in Path(config.hydra.sweep.dir).rglob(OUTCOME_FILE)]
-        counts: dict[str, int] = {}
-        for outcome in outcomes:
-            counts[outcome["status"]] = counts.get(outcome["status"], 0) + 1
-        summary = ", ".join(f"{n} {status}" for status, n in sorted(counts.items()))
-        print(f"sweep: {len(outcomes)} jobs: {summary}", flush=True)
-        # A dry run: what the grid would cost, each run once (a random baseline crossed with feats is one run).
-        costs = {o["run_key"]: JobCost.from_dict(o["cost"]) for o in outcomes if "cost" in o}
-        if costs:
-            print("\n".join(grid_cost(list(costs.values()), available_cores(), len(outcomes))), flush=True)
+        outcomes.sort(key=lambda o: o["job"])
+        print("\n".join(summary(outcomes)), flush=True)
         # An outage, disk-full or lost-lease cell is not lost (its state is kept) but the sweep is not done either.
         labels = {Outcome.FAILED: "FAILED", Outcome.OUTAGE: "STORE DOWN", Outcome.DISK_FULL: "DISK FULL",
                   Outcome.LEASE_LOST: "LEASE LOST", Outcome.RANK_LOST: "RANK LOST"}  # fmt: skip

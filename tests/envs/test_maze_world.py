@@ -3,13 +3,25 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from curiosity.envs import env_fn
 from curiosity.envs.maze import MazeConfig
-from curiosity.envs.maze_world import CHANNELS, FORWARD, LEFT, NOOP, RIGHT, TV, NineRoomMaze
+from curiosity.envs.maze_world import (  # miniworld and pyglet as this module sets them up: headless
+    CHANNELS,
+    FORWARD,
+    LEFT,
+    NOOP,
+    RIGHT,
+    TV,
+    NineRoomMaze,
+    miniworld,
+    pyglet,
+    rgba_bytes,
+)
 
 
 @pytest.fixture(scope="module")
@@ -160,3 +172,11 @@ def test_seeded_episodes_are_identical():
     other = env_fn(MazeConfig(tv=True))()
     assert not np.array_equal(other.reset(seed=8)[0], runs[0][0])  # another seed, another start
     other.close()
+
+
+def test_textures_get_the_rgba_pixels_pyglets_own_conversion_gives(maze):  # the maze: a GL context
+    textures = Path(miniworld.__file__).parent / "textures"
+    portraits = (pyglet.image.load(str(textures / "portraits" / f"{c}.png")).get_image_data() for c in CHANNELS)
+    padded = next(p for p in portraits if abs(p.pitch) != p.width * len(p.format))  # rows padded to 4 bytes
+    for image in (pyglet.image.load(str(textures / "cardboard_4.png")).get_image_data(), padded):
+        assert rgba_bytes(image) == image.get_data("RGBA", image.width * 4)  # pyglet's per-pixel swizzle

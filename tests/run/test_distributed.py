@@ -20,8 +20,9 @@ from mlflow import MlflowClient
 from curiosity.algo.world import SOLO
 from curiosity.config import Config
 from curiosity.run.distributed import failure, join, leader_does, portable
-from curiosity.schema import CHECKPOINT_TAG, STOP_REASON_TAG
-from tests.conftest import PLUMBING, ROOT, cli
+from curiosity.schema import CHECKPOINT_TAG, RUN_KEY_TAG, STOP_REASON_TAG, run_key
+from curiosity.study.validation import validate
+from tests.conftest import PLUMBING, ROOT, cli, compose_config
 from tests.run.faults import only_run, steps_of, update_of
 
 UPDATES = 8
@@ -117,8 +118,9 @@ def test_torchrun_trains_the_run_that_distributed_procs_trains(tmp_path, store):
     client, run = only_run(store)
     assert run.info.status == "FINISHED" and run.data.params["distributed.world_size"] == "2"
     assert steps_of(client, run.info.run_id) == [128, 256]
-    again = cli(["scale=smoke", "progress=false", "distributed.procs=2"], cwd=tmp_path, fresh=True)
-    assert again.returncode == 0 and "already finished" in again.stdout + again.stderr  # the same run_key
+    # `distributed.procs=2` launches the same run: its run_key is this one's (`distributed` is volatile).
+    procs = run_key(validate(compose_config(["scale=smoke", "progress=false", "distributed.procs=2"])))
+    assert run.data.tags[RUN_KEY_TAG] == procs
 
 
 def test_one_process_is_a_world_of_one_that_runs_what_it_is_given():

@@ -59,6 +59,8 @@ def test_a_short_tracking_outage_is_ridden_out_and_the_buffered_metrics_keep_the
         wait_for(lambda: checkpointed_run(uri), 240, "the first checkpoint")
     # The server is down: training goes on past several updates, checkpointing locally.
     wait_for(lambda: "tracking store is unreachable" in log_of(tmp_path), 120, "the outage warning")
+    # An update's line follows its checkpoint's upload, which may be the request the outage cut.
+    wait_for(lambda: re.search(r"update \d+ ", log_of(tmp_path)), 120, "an update's line")
     down_at = max(int(u) for u in re.findall(r"update (\d+) ", log_of(tmp_path)))
     wait_for(lambda: proc.poll() is not None or f"update {down_at + 3} " in log_of(tmp_path), 120, "training on")
     assert proc.poll() is None  # still running: an outage shorter than tracking.outage_minutes does not stop it

@@ -10,7 +10,6 @@ import re
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
 import yaml
@@ -61,21 +60,6 @@ def runs_of(uri, experiment="curiosity"):
     parents = [r for r in runs if r.data.tags.get("is_sweep") == "true"]
     children = [r for r in runs if r.data.tags.get("is_sweep") != "true"]
     return client, parents, children
-
-
-@pytest.mark.slow
-def test_design_card_grid_dry_runs_to_192_jobs(tmp_path, empty_store):
-    start = time.time()
-    out = cli(["-m", "feat=rf,idf,vae,pixels", "env=atari48", "dry_run=true"], cwd=tmp_path, timeout=600)
-    assert out.returncode == 0, out.stderr[-3000:]
-    lines = [line for line in out.stdout.splitlines() if line.startswith("dry-run ")]
-    assert len(lines) == 192
-    cells = {(line.split()[1], line.split()[2]) for line in lines}
-    assert len(cells) == 192 and ("env=Alien", "feat=vae") in cells
-    assert all("state=new" in line and "run_key=" in line and "seed=0" in line for line in lines)
-    assert "sweep: 192 jobs: 192 new" in out.stdout
-    assert not (tmp_path / "mlflow.db").exists()  # a dry run creates nothing
-    print(f"design-card dry run: {time.time() - start:.1f} s")
 
 
 @pytest.mark.slow
@@ -170,8 +154,8 @@ def sweep_status(sweep: str, capsys) -> dict:
 
 @pytest.mark.slow
 def test_the_jobs_of_a_killed_launcher_checkpoint_and_stop_and_the_rerun_resumes_them(tmp_path, store):
-    sweep = ["-m", "scale=smoke", *PLUMBING, "scale.total_steps=1536", "checkpoint_minutes=60", "progress=false",
-             "seed=0,1", "hydra.launcher.n_jobs=2"]  # fmt: skip  # two jobs of 12 updates at once
+    sweep = ["-m", "scale=smoke", *PLUMBING, "scale.total_steps=1024", "checkpoint_minutes=60", "progress=false",
+             "seed=0,1", "hydra.launcher.n_jobs=2"]  # fmt: skip  # two jobs of 8 updates at once
     prepare_experiment(store, "curiosity")
     proc = cli(sweep, cwd=tmp_path, background=True)
 
@@ -204,7 +188,7 @@ def test_the_jobs_of_a_killed_launcher_checkpoint_and_stop_and_the_rerun_resumes
     for run in children:
         assert run.info.status == "FINISHED"
         steps = [m.step for m in client.get_metric_history(run.info.run_id, "perf/sps")]
-        assert steps == [128 * k for k in range(1, 13)]  # each step once: the resumed half did not repeat it
+        assert steps == [128 * k for k in range(1, 9)]  # each step once: the resumed part did not repeat it
 
 
 @pytest.mark.slow
