@@ -2,7 +2,8 @@
 
 Hydra composes conf/config.yaml with the command-line overrides (with -m, or an env set such as
 env=atari48, one job per cell of the grid); curiosity.study.validation checks each job's config before
-anything trains; curiosity.run.trainer.train runs it and records it in MLflow.
+anything trains; curiosity.run.trainer.train runs it and records it in MLflow. A sweep's dry run goes
+to curiosity.study.preview first, which prints it without launching its jobs.
 """
 
 import logging
@@ -142,11 +143,14 @@ def bad_composition() -> None:
 
 
 def preview_sweep() -> bool:
-    """A sweep's dry run, in seconds rather than Hydra's per-job compositions (curiosity/study/preview.py)."""
-    from curiosity.study.preview import asks_for_a_dry_run, preview
+    """A sweep's dry run in seconds rather than Hydra's per-job compositions (curiosity/study/preview.py).
 
-    if not asks_for_a_dry_run(sys.argv[1:]):
+    Only a command line that names dry_run may be one (its composed config decides); any other starts
+    no preview and loads none of it."""
+    if not any("dry_run" in arg for arg in sys.argv[1:]):
         return False
+    from curiosity.study.preview import preview
+
     return preview(sys.argv[1:], Path(__file__).resolve(), CONFIG_PATH, CONFIG_NAME)
 
 

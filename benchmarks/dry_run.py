@@ -30,7 +30,7 @@ GRIDS = {  # name: (command line, jobs, target seconds)
 }
 QUICK = {"4 jobs": (["-m", "feat=rf,idf", "env.game=Pong,Breakout"], 4, 5.0)}
 # run.py's Hydra entry point without the preview in front of it: every job launched, composed twice.
-HYDRAS_PATH = ("import runpy, curiosity.study.preview as preview; preview.asks_for_a_dry_run = lambda argv: False; "
+HYDRAS_PATH = ("import runpy, curiosity.study.preview as preview; preview.preview = lambda *args: False; "
                f"runpy.run_path({str(ROOT / 'run.py')!r}, run_name='__main__')")  # fmt: skip
 
 

@@ -47,11 +47,6 @@ from curiosity.study.validation import validate
 BASIC_SWEEPER = "hydra._internal.core_plugins.basic_sweeper.BasicSweeper"
 
 
-def asks_for_a_dry_run(argv: list[str]) -> bool:
-    """Cheap, before anything composes: a command line that may be a dry run (its config decides)."""
-    return any("dry_run" in arg for arg in argv)
-
-
 def preview(argv: list[str], main_file: Path, config_path: str, config_name: str) -> bool:
     """Print the dry run of the sweep this command line launches; False where Hydra's path must run it.
 

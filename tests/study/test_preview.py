@@ -12,7 +12,6 @@ from mlflow import MlflowClient
 
 from curiosity.run.store import prepare_experiment
 from curiosity.schema import ALWAYS_LOGGED, RUN_KEY_TAG, run_key
-from curiosity.study.preview import asks_for_a_dry_run
 from curiosity.study.validation import validate
 from tests.conftest import ROOT, cli, cli_env, compose_config
 
@@ -28,16 +27,10 @@ def key_of(overrides: list[str]) -> str:
 def hydras_own_path(args: list[str], cwd) -> subprocess.CompletedProcess:
     """run.py as `python run.py ARGS` runs it, with the preview turned away: Hydra launches every job."""
     env = {**cli_env(), "PYTHONPATH": str(ROOT)}
-    code = ("import runpy, curiosity.study.preview as preview; preview.asks_for_a_dry_run = lambda argv: False; "
+    code = ("import runpy, curiosity.study.preview as preview; preview.preview = lambda *args: False; "
             f"runpy.run_path({str(ROOT / 'run.py')!r}, run_name='__main__')")  # fmt: skip
     cmd = [sys.executable, "-c", code, *args]
     return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
-
-
-def test_only_a_command_line_that_names_dry_run_is_previewed():
-    assert asks_for_a_dry_run(["-m", "feat=rf,idf", "dry_run=true"])
-    assert asks_for_a_dry_run(["++dry_run=True"])
-    assert not asks_for_a_dry_run(["-m", "feat=rf,idf", "env=atari48"])
 
 
 def test_the_preview_prints_byte_for_byte_what_hydras_per_job_composition_prints(tmp_path, store):
