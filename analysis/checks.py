@@ -106,6 +106,22 @@ def _filled(row: dict, keys: list[str]):
     return tuple(ANY if random and k.startswith("feat.") else _comparable(row.get(f"config.{k}")) for k in keys)
 
 
+def _fillers(cell: dict[str, str], keys: list[str]) -> set[tuple]:
+    """The `_filled` values of the runs that fill `cell` (as `matches` decides): its own, a random agent's."""
+    return {tuple(_comparable(cell[k]) for k in keys),
+            tuple(ANY if k.startswith("feat.") else _comparable(cell[k]) for k in keys)}  # fmt: skip
+
+
+def runs_of_cells(rows: list[dict], cells: list[dict[str, str]]) -> list[list[dict]]:
+    """Each cell's runs, in the rows' order, as `matches` finds them, by lookup: a sweep of the paper's
+    size has some 1 000 cells and as many runs, a million `matches` calls one by one."""
+    keys = list(cells[0]) if cells else []
+    by_filled: dict[tuple, list[int]] = {}
+    for i, row in enumerate(rows):
+        by_filled.setdefault(_filled(row, keys), []).append(i)
+    return [[rows[i] for i in sorted({i for f in _fillers(c, keys) for i in by_filled.get(f, [])})] for c in cells]
+
+
 def missing_cells(runs: pd.DataFrame, parents: list[Run]) -> list[str]:
     """The cells of each sweep's grid that no run of it fills (`matches`, by lookup: a grid of the
     paper's size is some 600 cells of as many runs)."""
@@ -117,12 +133,7 @@ def missing_cells(runs: pd.DataFrame, parents: list[Run]) -> list[str]:
         cells = expected_cells(parent)
         keys = list(cells[0]) if cells else []
         filled = {_filled(r, keys) for r in sweep}
-        missing = []
-        for cell in cells:
-            exact = tuple(_comparable(cell[k]) for k in keys)
-            any_feat = tuple(ANY if k.startswith("feat.") else _comparable(cell[k]) for k in keys)
-            if exact not in filled and any_feat not in filled:
-                missing.append(cell)
+        missing = [cell for cell in cells if not _fillers(cell, keys) & filled]
         for cell in missing:
             issues.append("missing cell (no run): " + " ".join(f"{k}={v}" for k, v in cell.items()))
     return issues

@@ -14,7 +14,7 @@ import math
 import pandas as pd
 from mlflow import MlflowClient
 
-from analysis.checks import expected_cells, matches, stale
+from analysis.checks import expected_cells, runs_of_cells, stale
 from analysis.load import resolve_target, run_row
 from curiosity.schema import ALWAYS_LOGGED
 
@@ -33,8 +33,7 @@ def cell_states(client: MlflowClient, target: str) -> tuple[str, pd.DataFrame]:
         cells[0] if cells else {}
     )
     table = []
-    for cell in cells:
-        mine = [r for r in rows if matches(r, cell)]
+    for cell, mine in zip(cells, runs_of_cells(rows, cells), strict=True):
         table.append({"cell": " ".join(f"{k}={cell[k]}" for k in varying), **_state(client, mine)})
     return name, pd.DataFrame(table, columns=["cell", "state", "why", "step", "budget", "sps"])
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 from analysis import tables
+from analysis.checks import matches, runs_of_cells
 from analysis.load import load_study
 from tests.analysis.public import public_run, sweep_parent
 from tests.analysis.tracked import log_run, make_parent, ramp
@@ -107,3 +108,20 @@ def test_a_running_run_whose_lease_is_dead_is_called_stale_and_a_live_one_still_
     )
     assert f"still running, left out: Seaquest-rf-s0 ({ids['Seaquest']})" in study.issues
     assert not [i for i in study.issues if "still running" in i and ("Pong" in i or "Breakout" in i)]
+
+
+def test_each_cells_runs_are_found_by_lookup_as_matching_each_run_finds_them():
+    rows = [
+        {"config.feat.kind": "rf", "config.seed": "0", "config.agent.name": "curiosity"},
+        {"config.feat.kind": "RF", "config.seed": "0.0", "config.agent.name": "curiosity"},  # case, 0 == 0.0
+        {"config.feat.kind": "idf", "config.seed": "1", "config.agent.name": "curiosity"},
+        {"config.feat.kind": "rf", "config.seed": "0", "config.agent.name": "random"},  # fills every feat's cell
+        {"config.feat.kind": "rf", "config.agent.name": "curiosity"},  # no seed param: fills no cell
+        {"config.feat.kind": "rf", "config.seed": float("nan"), "config.agent.name": "curiosity"},  # nor NaN
+    ]
+    cells = [{"feat.kind": feat, "seed": seed} for feat in ("rf", "idf") for seed in ("0", "1")]
+    found = runs_of_cells(rows, cells)
+    assert found == [[row for row in rows if matches(row, cell)] for cell in cells]
+    assert found[0] == [rows[0], rows[1], rows[3]] and found[2] == [rows[3]] and found[3] == [rows[2]]
+    assert runs_of_cells(rows, [{"seed": "0"}]) == [[rows[0], rows[1], rows[3]]]  # no feat key: each run once
+    assert runs_of_cells(rows, []) == []
