@@ -49,11 +49,12 @@ CONFIG_PATH, CONFIG_NAME = "conf", "config"
 def main(cfg: DictConfig) -> str:
     process.configure()  # once per process: a no-op where the import above already did it
     register_configs()
+    from curiosity.study.isolation import in_child, isolated
     from curiosity.study.sweep import scrub_hydra_files, stop_with_the_launcher
 
     scrub_hydra_files()
     with stop_with_the_launcher():
-        return run_job(cfg)
+        return in_child(run_job, cfg) if isolated(cfg) else run_job(cfg)  # a local sweep's job: in_child says why
 
 
 def run_job(cfg: DictConfig) -> str:

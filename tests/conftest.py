@@ -172,6 +172,29 @@ def _no_process_outlives_its_test():
             shutil.rmtree(proc.files, ignore_errors=True)
 
 
+@pytest.fixture(autouse=True)
+def _store_request_settings_stay_with_their_test():
+    """A run opened in a test's own process sets MLflow's HTTP settings for its lease (run/lease.py);
+    left behind, the next test's runs would inherit them as if a user had exported them."""
+    saved = {name: value for name, value in os.environ.items() if name.startswith("MLFLOW_HTTP_REQUEST_")}
+    yield
+    for name in [name for name in os.environ if name.startswith("MLFLOW_HTTP_REQUEST_")]:
+        os.environ.pop(name)
+    os.environ.update(saved)
+
+
+def runs_of(uri, experiment="curiosity"):
+    """(client, the sweeps' parent runs, every other run) of an experiment in the store at `uri`."""
+    from mlflow import MlflowClient
+
+    client = MlflowClient(uri)
+    exp = client.get_experiment_by_name(experiment)
+    runs = client.search_runs([exp.experiment_id]) if exp else []
+    parents = [r for r in runs if r.data.tags.get("is_sweep") == "true"]
+    children = [r for r in runs if r.data.tags.get("is_sweep") != "true"]
+    return client, parents, children
+
+
 def run_sweep(name, *overrides, cwd, env=None):
     """Run the sweep file sweeps/<name>.yaml with these overrides; returns the sweep's name in MLflow."""
     out = cli(["-cd", str(ROOT / "sweeps"), "-cn", name, *overrides], cwd=cwd, timeout=900, env=env)

@@ -16,8 +16,10 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import urllib.request
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -58,6 +60,12 @@ def pg_bin(name: str) -> str:
     return found[-1] if found else name
 
 
+class DatabaseUri(str):
+    """A running database's SQLAlchemy URI; `restart(down_s)` stops it as a crash does and starts it again."""
+
+    restart: Callable[[float], None]
+
+
 @contextlib.contextmanager
 def postgres():
     """A throw-away PostgreSQL cluster on 127.0.0.1; yields its SQLAlchemy URI (database 'mlflow')."""
@@ -75,30 +83,59 @@ def postgres():
         opts = f"-p {port} -k {root} -c listen_addresses=127.0.0.1"
         run(pg_bin("pg_ctl"), "-D", str(root / "data"), "-o", opts, "-l", str(root / "log"), "-w", "start")
         run(pg_bin("createdb"), "-h", "127.0.0.1", "-p", str(port), "-U", "postgres", "mlflow")
-        yield f"postgresql://postgres@127.0.0.1:{port}/mlflow"
+        uri = DatabaseUri(f"postgresql://postgres@127.0.0.1:{port}/mlflow")
+
+        def restart(down_s: float) -> None:
+            run(pg_bin("pg_ctl"), "-D", str(root / "data"), "-m", "immediate", "-w", "stop")  # no shutdown checkpoint
+            time.sleep(down_s)
+            run(pg_bin("pg_ctl"), "-D", str(root / "data"), "-o", opts, "-l", str(root / "log"), "-w", "start")
+
+        uri.restart = restart
+        yield uri
     finally:
         with contextlib.suppress(Exception):
             run(pg_bin("pg_ctl"), "-D", str(root / "data"), "-m", "fast", "-w", "stop")
         shutil.rmtree(root, ignore_errors=True)
 
 
+class ServerUri(str):
+    """A running server's http URI; `pgid` is its process group, for a test to stop (SIGSTOP) or kill."""
+
+    pgid: int
+
+
 @contextlib.contextmanager
-def mlflow_server(backend_uri: str, artifacts: Path, port: int | None = None, stop: int = signal.SIGTERM):
+def mlflow_server(
+    backend_uri: str,
+    artifacts: Path,
+    port: int | None = None,
+    stop: int = signal.SIGTERM,
+    workers: int = 1,
+    proxied: bool = True,
+):
     """`mlflow server` on 127.0.0.1 (on `port`, to restart one) with proxied artifacts; yields its http URI.
+    Not `proxied`, the server hands clients the artifact directory itself, and they write there directly
+    (shared storage on a cluster).
 
     Stopped with `stop` at the end: SIGTERM lets it finish what it serves, SIGKILL is a crash."""
     port = port or free_port()
     mlflow = Path(sys.executable).with_name("mlflow")
-    cmd = [str(mlflow), "server", "--backend-store-uri", backend_uri, "--serve-artifacts"]
-    # One uvicorn worker: it serves concurrent requests (the trainer's heartbeat beside its logging, two
-    # trainers racing) in its thread pool, and each further worker is one more whole MLflow import.
-    cmd += ["--artifacts-destination", str(artifacts), "--host", "127.0.0.1", "--port", str(port), "--workers", "1"]
+    cmd = [str(mlflow), "server", "--backend-store-uri", backend_uri]
+    if proxied:
+        cmd += ["--serve-artifacts", "--artifacts-destination", str(artifacts)]
+    else:
+        cmd += ["--no-serve-artifacts", "--default-artifact-root", str(artifacts)]
+    # One uvicorn worker by default: it serves concurrent requests (the trainer's heartbeat beside its logging,
+    # two trainers racing) in its thread pool, and each further worker is one more whole MLflow import.
+    cmd += ["--host", "127.0.0.1", "--port", str(port)]
+    cmd += ["--workers", str(workers)]
     log = open(artifacts.parent / "mlflow-server.log", "a")
     # MLflow 3's server also starts four huey job consumers, each a whole MLflow import (270 MB), for
     # server-side jobs these tests never submit: on two cores they slowed every start and restart.
     env = {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true", "MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"}
     proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
-    uri = f"http://127.0.0.1:{port}"
+    uri = ServerUri(f"http://127.0.0.1:{port}")
+    uri.pgid = proc.pid
 
     def healthy():
         if proc.poll() is not None:
@@ -115,6 +152,55 @@ def mlflow_server(backend_uri: str, artifacts: Path, port: int | None = None, st
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)
         log.close()
+
+
+class StallingProxy:
+    """A TCP proxy on 127.0.0.1 to a local port; after stall() it is a network path that hangs: it accepts
+    connections and reads requests, and answers nothing. Closing it drops every connection."""
+
+    def __init__(self, port: int):
+        self.upstream, self.stalled, self.closed = port, threading.Event(), threading.Event()
+        self.listener = socket.create_server(("127.0.0.1", 0))
+        self.uri = f"http://127.0.0.1:{self.listener.getsockname()[1]}"
+        self.sockets: list[socket.socket] = [self.listener]
+        threading.Thread(target=self._accept, daemon=True).start()
+
+    def _accept(self) -> None:
+        while not self.closed.is_set():
+            try:
+                client = self.listener.accept()[0]
+                server = socket.create_connection(("127.0.0.1", self.upstream), timeout=5)
+            except OSError:
+                return  # closed
+            self.sockets += [client, server]
+            for src, dst in ((client, server), (server, client)):
+                threading.Thread(target=self._pump, args=(src, dst), daemon=True).start()
+
+    def _pump(self, src: socket.socket, dst: socket.socket) -> None:
+        src.settimeout(None)
+        with contextlib.suppress(OSError):
+            while data := src.recv(65536):
+                if not self.stalled.is_set():
+                    dst.sendall(data)
+        if not self.stalled.is_set():  # a hung path passes on no close either
+            with contextlib.suppress(OSError):
+                dst.shutdown(socket.SHUT_WR)
+
+    def stall(self) -> None:
+        self.stalled.set()
+
+    def close(self) -> None:
+        self.closed.set()
+        for sock in self.sockets:
+            with contextlib.suppress(OSError):
+                sock.shutdown(socket.SHUT_RDWR)
+            sock.close()
+
+    def __enter__(self) -> StallingProxy:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
 
 SLURM_CONF = """\

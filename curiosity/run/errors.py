@@ -34,6 +34,10 @@ class LeaseLost(RuntimeError):
     """This launch no longer holds its run's lease (taken over, or not renewed for lease_seconds): it stops."""
 
 
+class JobKilled(RuntimeError):
+    """A sweep job's training process died of a signal it cannot catch (SIGKILL: the OOM killer, kill -9)."""
+
+
 class DiskFull(RuntimeError):
     """A checkpoint or its metrics did not fit on the disk (or quota): the run stops resumable, its last one kept."""
 
@@ -62,6 +66,7 @@ class Outcome(StrEnum):
     LEASE_LOST = "lease lost"
     PREEMPTED = "preempted"
     RANK_LOST = "rank lost"
+    KILLED = "killed"  # its training process killed outright (curiosity/study/isolation.py)
     INTERRUPTED = "interrupted"
 
 
@@ -170,6 +175,6 @@ def stop_reason(err: BaseException) -> str:
     """What stopped a run, in the one wording its last log line, its tag and its sweep's outcome share."""
     if isinstance(err, KeyboardInterrupt):
         return "SIGINT (Ctrl-C): interrupted; resumable from its last checkpoint"
-    if isinstance(err, Preempted | DiskFull | LeaseLost | RankLost):
+    if isinstance(err, Preempted | DiskFull | LeaseLost | RankLost | JobKilled):
         return str(err)  # "SIGTERM: preempted; resumable from its last checkpoint", "disk full: ...", ...
     return f"{type(err).__name__}: {err}" if str(err) else type(err).__name__

@@ -21,6 +21,7 @@ from curiosity.config import Config
 from curiosity.run.checkpoints import load_checkpoint, save_checkpoint
 from curiosity.run.errors import DiskFull, LeaseLost, TrackingOutage, full_disk
 from curiosity.run.state import TrainingState
+from curiosity.run.store import busy
 from curiosity.run.tracker import Tracker
 from curiosity.schema import CHECKPOINT_TAG, PREVIOUS_CHECKPOINT_TAG
 
@@ -118,7 +119,7 @@ class Saver:
             if full_disk(err):
                 self.disk_full = True
                 raise self._disk_full(ckpt["update"], err) from err
-            if self.outage_since is None and self.tracker.reachable():
+            if self.outage_since is None and not busy(err) and self.tracker.reachable():
                 raise  # the store answers: a real error, not an outage
             self._hold_locally(ckpt, err)
             return
@@ -145,8 +146,8 @@ class Saver:
     def _hold_locally(self, ckpt: dict, err: Exception) -> None:
         if self.outage_since is None:
             self.outage_since = time.monotonic()
-            log.warning("the tracking store is unreachable (%s): training on; metrics are buffered and checkpoints "
-                        "go to %s until it answers, for at most tracking.outage_minutes=%g",
+            log.warning("the tracking store is unreachable or busy (%s): training on; metrics are buffered and "
+                        "checkpoints go to %s until it answers, for at most tracking.outage_minutes=%g",
                         str(err).splitlines()[0][:300], self.spool.path, self.outage_limit / 60)  # fmt: skip
         try:
             self.spool.save(ckpt)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import logging
+import os
 from enum import StrEnum
 from pathlib import Path
 from typing import Any
@@ -45,11 +46,22 @@ def store_reachable(uri: str, client: MlflowClient | None = None) -> bool:
     Only a failure to reach the store counts as unreachable; any other error is a bug, and raised."""
     try:
         if uri.startswith(("http://", "https://")):
-            return requests.get(uri.rstrip("/") + "/health", timeout=5).status_code < 500  # 401 from a proxy: up
+            timeout = min(5, int(os.environ.get("MLFLOW_HTTP_REQUEST_TIMEOUT", 5)))  # within the lease's bound
+            return requests.get(uri.rstrip("/") + "/health", timeout=timeout).status_code < 500  # 401 from a proxy: up
         (client or MlflowClient(uri)).search_experiments(max_results=1)
         return True
     except UNREACHABLE:
         return False
+
+
+def busy(err: BaseException) -> bool:
+    """Whether a write failed on a store that is up but cannot take it now, while a health check still
+    answers: SQLite's write lock held by other writers past MLflow's own wait for it (`PRAGMA
+    busy_timeout = 20000`), or a tracking server whose database is down or restarting (it answers
+    TEMPORARILY_UNAVAILABLE, and its /health does not ask the database)."""
+    if getattr(err, "error_code", None) == "TEMPORARILY_UNAVAILABLE" or "database is locked" in str(err):
+        return True
+    return err.__cause__ is not None and busy(err.__cause__)
 
 
 def sqlite_path(uri: str) -> Path | None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import logging
+import socket
 import tempfile
 import time
 from pathlib import Path
@@ -16,13 +17,22 @@ from mlflow.entities import Metric, Param, RunTag
 from curiosity.config import TrackingConfig
 from curiosity.process import redact
 from curiosity.run.errors import DiskFull, LeaseLost, RankLost, RunInProgress, TrackingOutage, stop_reason
-from curiosity.run.lease import LEASE_CONFIRM_S, Lease, lease_tags, new_holder
+from curiosity.run.lease import (
+    LEASE_CONFIRM_S,
+    Lease,
+    bound_store_requests,
+    holder_process,
+    lease_tags,
+    new_holder,
+)
 from curiosity.run.store import RunState, find_run, flock, prepare_experiment, sqlite_path, store_reachable
 from curiosity.schema import (
     ALWAYS_LOGGED,
     CURVE_ARTIFACT,
     CURVE_INDEX,
     ERROR_TAG,
+    LEASE_EXPIRES_TAG,
+    LEASE_TAG,
     PARENT_TAG,
     RUN_KEY_TAG,
     STOP_REASON_TAG,
@@ -41,6 +51,22 @@ def first_of_its_key(client: MlflowClient, experiment_id: str, run_key: str, run
     if first.info.run_id != run.info.run_id:
         client.delete_run(run.info.run_id)
         raise RunInProgress(f"run_key {run_key} was created at the same moment by another launch ({first.info.run_id})")
+
+
+def record_killed(cfg: TrackingConfig, run_key: str, pid: int, reason: str) -> None:
+    """The run of `run_key`, whose trainer (process `pid` on this host) was killed outright: KILLED,
+    with `reason`, its lease released. Left as it is if it ended, or another process holds it now."""
+    client = MlflowClient(tracking_uri(cfg))
+    experiment = client.get_experiment_by_name(cfg.experiment)
+    _, run = find_run(client, experiment.experiment_id, run_key) if experiment else (RunState.NEW, None)
+    if run is None or run.info.status != "RUNNING":
+        return
+    if holder_process(run.data.tags.get(LEASE_TAG, "")) != (socket.gethostname(), pid):
+        return
+    client.set_tag(run.info.run_id, STOP_REASON_TAG, reason)
+    for tag in (LEASE_TAG, LEASE_EXPIRES_TAG):
+        client.delete_tag(run.info.run_id, tag)
+    client.set_terminated(run.info.run_id, "KILLED")
 
 
 class Tracker:
@@ -64,6 +90,7 @@ class Tracker:
     ) -> Tracker:
         """The run of `run_key`, ready: found (or created, a child of `parent_run_id`), its lease held."""
         uri = tracking_uri(cfg)
+        bound_store_requests(uri, cfg.lease_seconds)  # no request outlasts the lease: the trainer learns it lost it
         experiment_id = prepare_experiment(uri, cfg.experiment)
         client = MlflowClient(uri)
         stack = contextlib.ExitStack()

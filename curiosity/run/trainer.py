@@ -30,6 +30,7 @@ from curiosity.run.device import resolve_device, set_tf32, slow_bf16
 from curiosity.run.distributed import join, leader_does, leave, spawn
 from curiosity.run.errors import Diverged, LeaseLost, Outcome, Preempted, RunInProgress, StopSignals
 from curiosity.run.finetune import initial_weights
+from curiosity.run.lease import bound_store_requests
 from curiosity.run.progress import finished_line, progress_bar, report
 from curiosity.run.saver import Saver, Spool, has_checkpoint, newest_checkpoint
 from curiosity.run.state import TrainingState, build_state, obs_stats
@@ -138,6 +139,7 @@ FINISHED = "finished"  # what checkpoint_to_resume says of a run another launch 
 def look_up(cfg: Config, uri: str, key: str, parent_run_id: str | None, world: World) -> tuple[RunState, bool]:
     """The run's state in the store, and whether it resumes from a checkpoint. A run started on another
     number of ranks is refused before anything of it changes: its checkpoint holds each rank's part."""
+    bound_store_requests(uri, cfg.tracking.lease_seconds)  # from this first request on (Tracker.open says why)
     found, run = lookup_run(uri, cfg.tracking.experiment, key)
     if found == RunState.FINISHED:
         log.info("run_key %s already finished; nothing to do", key)
@@ -231,6 +233,7 @@ def run_loop(
             agree_to_stop(world, signals, saver)
         if saver is not None:
             saver.wait_for_store()
+            saver.check_lease()  # the last update's save may have hung past the lease
     except LeaseLost:
         raise  # its state is in the spool; the store's run may be another launch's now
     except BaseException:

@@ -106,26 +106,39 @@ class stop_with_the_launcher:
     busy. The worker's parent is the launcher, so a new parent means it is gone; the job then sends
     itself SIGTERM, which the trainer turns into a checkpoint and a clean stop, and once the job has
     recorded its outcome the worker exits (loky would keep it idle, with nobody to hand a result to).
-    Other launchers need no watch: SLURM and Ray stop their own jobs.
+    A worker whose launcher dies between its jobs exits at once: loky's own idle timeout never ends
+    it, since the dead launcher holds the lock it asks for. Other launchers need no watch: SLURM and
+    Ray stop their own jobs. With `parent=True`, the launcher watched is this process' parent
+    whatever launched it: a job's training process watches the worker it was forked from
+    (curiosity/study/isolation.py).
     """
 
     POLL_S = 1.0
+    jobs = 0  # begun in this process: a watch between jobs ends when the next job's begins
+
+    def __init__(self, parent: bool = False):
+        self.parent = parent
 
     def __enter__(self):
         self.done = threading.Event()
         self.orphaned = False
-        if is_multirun() and "joblib" in str(HydraConfig.get().launcher.get("_target_", "")):
+        if self.parent or is_multirun() and "joblib" in str(HydraConfig.get().launcher.get("_target_", "")):
             self.launcher = os.getppid()
-            threading.Thread(target=self._watch, name="launcher-watch", daemon=True).start()
+            type(self).jobs += 1
+            threading.Thread(target=self._watch, args=(type(self).jobs,), name="launcher-watch", daemon=True).start()
         return self
 
-    def _watch(self) -> None:
+    def _watch(self, job: int) -> None:
         while not self.done.wait(self.POLL_S):
             if os.getppid() != self.launcher:
                 log.warning("the sweep's launcher (pid %d) is gone: this job checkpoints and stops", self.launcher)
                 self.orphaned = True
                 os.kill(os.getpid(), signal.SIGTERM)
                 return
+        while not self.parent and type(self).jobs == job:  # a worker between jobs
+            if os.getppid() != self.launcher:
+                os._exit(0)  # no job runs: nothing to save
+            time.sleep(self.POLL_S)
 
     def __exit__(self, *exc) -> None:
         self.done.set()
@@ -238,9 +251,10 @@ class SweepCallback(Callback):
         outcomes = [json.loads(p.read_text()) for p in Path(config.hydra.sweep.dir).rglob(OUTCOME_FILE)]
         outcomes.sort(key=lambda o: o["job"])
         print("\n".join(summary(outcomes)), flush=True)
-        # An outage, disk-full or lost-lease cell is not lost (its state is kept) but the sweep is not done either.
+        # An outage, disk-full, lost-lease or killed cell is not lost (its state is kept), but the sweep is not done.
         labels = {Outcome.FAILED: "FAILED", Outcome.OUTAGE: "STORE DOWN", Outcome.DISK_FULL: "DISK FULL",
-                  Outcome.LEASE_LOST: "LEASE LOST", Outcome.RANK_LOST: "RANK LOST"}  # fmt: skip
+                  Outcome.LEASE_LOST: "LEASE LOST", Outcome.RANK_LOST: "RANK LOST",
+                  Outcome.KILLED: "KILLED"}  # fmt: skip
         failed = sorted((o for o in outcomes if o["status"] in labels), key=lambda o: o["job"])
         for outcome in failed:
             label = labels[outcome["status"]]

@@ -32,9 +32,6 @@ def outage(tmp_path, monkeypatch, new_store_file):
     """A restartable `mlflow server` (same port, same store) and the args of a 16-update smoke run on it."""
     shutil.copyfile(new_store_file, tmp_path / "server.db")  # the server need not migrate a new file first
     monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
-    # MLflow's own retries would take minutes against a dead server; the outage handling starts after them.
-    monkeypatch.setenv("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")
-    monkeypatch.setenv("MLFLOW_HTTP_REQUEST_TIMEOUT", "10")
     port, backend, artifacts = free_port(), f"sqlite:///{tmp_path / 'server.db'}", tmp_path / "artifacts"
     args = ["scale=smoke", *PLUMBING, "scale.total_steps=2048", "checkpoint_minutes=0", "progress=false",
             "tracking=server", f"tracking.uri=http://127.0.0.1:{port}",

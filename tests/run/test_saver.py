@@ -1,18 +1,24 @@
 """curiosity/run/saver.py: where a checkpoint goes when the store or the disk fails: a full disk,
-a short tracking outage ridden out, a long one saved to local disk and resumed from."""
+a short tracking outage ridden out, a long one saved to local disk and resumed from, a SQLite file
+whose write lock other writers hold."""
 
 from __future__ import annotations
 
 import re
 import subprocess
+import sys
+from types import SimpleNamespace
 
 import pytest
 import torch
 
+from curiosity.run.saver import Saver
+from curiosity.run.tracker import Tracker
 from curiosity.schema import (
     CHECKPOINT_TAG,
     STOP_REASON_TAG,
 )
+from curiosity.study.validation import validate
 from tests.conftest import PLUMBING, cli, copy_of_new_store
 from tests.run.faults import checkpointed_run, log_of, only_run, small_disk, steps_of, update_of
 from tests.servers import wait_for
@@ -94,3 +100,28 @@ def test_a_long_outage_stops_with_a_local_checkpoint_and_the_rerun_resumes_from_
         assert run.info.status == "FINISHED"
         assert steps_of(client, run.info.run_id) == [128 * k for k in range(1, 17)]
         assert not local.exists()
+
+
+def test_a_sqlite_file_locked_past_mlflows_wait_is_ridden_out_as_an_outage(store, tmp_path, compose_cfg):
+    # Many local writers on one file: one of them holds the write lock longer than MLflow waits for it
+    # (20 s); reads still get through, so the store answers, and the save must not count it a real error.
+    cfg = validate(compose_cfg(["scale=smoke", "checkpoint_minutes=0", f"tracking.spool_dir={tmp_path / 'spool'}"]))
+    curve: list[dict] = []  # the Saver takes rows already in the curve as logged (a resumed run's)
+    state = SimpleNamespace(update=1, curve=curve, snapshot=lambda: {"update": state.update, "curve": list(curve)})
+    lock = "import sqlite3, sys, time\nc = sqlite3.connect(sys.argv[1], isolation_level=None)\n"
+    lock += "c.execute('BEGIN IMMEDIATE')\nprint('locked', flush=True)\ntime.sleep(25)\n"
+    with Tracker.open(cfg.tracking, "b" * 16, "locked", {}) as tracker:
+        saver = Saver(tracker, state, cfg)  # type: ignore[arg-type]  # what a TrainingState gives it
+        curve.append({"update": 1, "step": 128, "frames": 512, "time_s": 1.0, "perf/sps": 100.0})
+        db = store.removeprefix("sqlite:///")
+        holder = subprocess.Popen([sys.executable, "-c", lock, db], stdout=subprocess.PIPE, text=True)
+        assert holder.stdout.readline() == "locked\n"
+        saver.completed(final=False)  # waits MLflow's 20 s for the lock, then holds the checkpoint locally
+        assert saver.outage_since is not None and saver.spool.path.exists()
+        holder.wait(timeout=30)
+        curve.append({"update": 2, "step": 256, "frames": 1024, "time_s": 2.0, "perf/sps": 100.0})
+        state.update = 2
+        saver.completed(final=True)  # the lock is free: both updates' rows and the checkpoint go up
+        assert saver.outage_since is None and not saver.spool.path.exists()
+        assert steps_of(tracker.client, tracker.run_id) == [128, 256]
+        assert update_of(tracker.client.get_run(tracker.run_id).data.tags[CHECKPOINT_TAG]) == 2

@@ -11,11 +11,17 @@ import os
 import re
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 from mlflow import MlflowClient
 
+from curiosity.config import Config, TrackingConfig
+from curiosity.run.saver import Saver
+from curiosity.run.tracker import Tracker
 from curiosity.schema import STOP_REASON_TAG
 from tests.conftest import PLUMBING, ROOT, cli
 from tests.servers import mlflow_server, postgres, slurm_cluster, wait_for
@@ -75,6 +81,30 @@ def test_a_sweep_on_a_tracking_server_on_postgresql_records_there_and_nowhere_el
     assert list(work.rglob("outcome.json")) and list(work.rglob(".hydra/overrides.yaml"))
     page = f"{uri.replace('http://', 'http://alice:***@')}/#/experiments/{parent.info.experiment_id}/runs"
     assert f"dashboard: {page}" in out.stdout + out.stderr  # the sweep's line (and each job's), password masked
+
+
+def test_a_save_while_the_servers_database_restarts_is_ridden_out_and_lands_once_it_is_back(server, tmp_path):
+    # The server answers its health check and TEMPORARILY_UNAVAILABLE to everything else: not a real error.
+    uri, _, db = server
+    tracking = TrackingConfig(uri=uri, experiment="database-restart", spool_dir=str(tmp_path / "spool"))
+    cfg = Config(env=None, tracking=tracking, checkpoint_minutes=0)
+    curve: list[dict] = []
+    state = SimpleNamespace(update=1, curve=curve, snapshot=lambda: {"update": state.update, "curve": list(curve)})
+    with Tracker.open(tracking, "d" * 16, "database-restart", {}) as tracker:
+        saver = Saver(tracker, state, cfg)  # type: ignore[arg-type]  # what a TrainingState gives it
+        curve.append({"update": 1, "step": 128, "frames": 512, "time_s": 1.0, "perf/sps": 100.0})
+        restart = threading.Thread(target=db.restart, args=(8.0,))
+        restart.start()
+        time.sleep(2)  # stopped by then ("immediate": as a crash), started again 8 s later
+        saver.completed(final=False)
+        assert saver.outage_since is not None and saver.spool.path.exists()
+        restart.join()
+        curve.append({"update": 2, "step": 256, "frames": 1024, "time_s": 2.0, "perf/sps": 100.0})
+        state.update = 2
+        saver.completed(final=True)
+        assert saver.outage_since is None and not saver.spool.path.exists()
+        assert steps_of(tracker.client, tracker.run_id) == [128, 256]
+        tracker.finish()
 
 
 def files_under(*roots: Path):

@@ -16,12 +16,7 @@ import yaml
 from mlflow import MlflowClient
 
 from analysis.__main__ import main as analysis_main
-from curiosity.run.store import prepare_experiment
-from curiosity.schema import (
-    LEASE_TAG,
-    STOP_REASON_TAG,
-)
-from tests.conftest import PLUMBING, ROOT, cli
+from tests.conftest import PLUMBING, ROOT, cli, runs_of
 from tests.servers import wait_for
 
 
@@ -51,15 +46,6 @@ def test_sweep_file_grid_sizes():
     assert grid_size(["-cd", sweeps, "-cn", "sparse"]) == 5 * 2 * 3
     assert grid_size(["-cd", sweeps, "-cn", "maze"]) == 2 * 2 * 3  # extrinsic, ext_int x rf, idf x 3 seeds
     assert grid_size(["-cd", sweeps, "-cn", "fig2", "seed=0"]) == 8 * 4
-
-
-def runs_of(uri, experiment="curiosity"):
-    client = MlflowClient(uri)
-    exp = client.get_experiment_by_name(experiment)
-    runs = client.search_runs([exp.experiment_id]) if exp else []
-    parents = [r for r in runs if r.data.tags.get("is_sweep") == "true"]
-    children = [r for r in runs if r.data.tags.get("is_sweep") != "true"]
-    return client, parents, children
 
 
 @pytest.mark.slow
@@ -150,45 +136,6 @@ def sweep_status(sweep: str, capsys) -> dict:
     lines = capsys.readouterr().out
     counts = re.findall(r"^  (finished|training|stopped|stale|failed|not started) +(\d+)$", lines, re.MULTILINE)
     return {"lines": lines} | {state: int(n) for state, n in counts}
-
-
-@pytest.mark.slow
-def test_the_jobs_of_a_killed_launcher_checkpoint_and_stop_and_the_rerun_resumes_them(tmp_path, store):
-    sweep = ["-m", "scale=smoke", *PLUMBING, "scale.total_steps=1024", "checkpoint_minutes=60", "progress=false",
-             "seed=0,1", "hydra.launcher.n_jobs=2"]  # fmt: skip  # two jobs of 8 updates at once
-    prepare_experiment(store, "curiosity")
-    proc = cli(sweep, cwd=tmp_path, background=True)
-
-    def job_logs():
-        return [p.read_text() for p in sorted(tmp_path.glob("multirun/*/*/*/run.log"))]
-
-    wait_for(lambda: len(job_logs()) == 2 and all("update 2 " in t for t in job_logs()), 240, "both jobs' update 2")
-    os.kill(proc.pid, signal.SIGKILL)  # the launcher alone, as the OOM killer does; its loky workers live on
-    proc.wait(timeout=30)
-
-    def workers_gone():
-        try:
-            os.killpg(proc.pid, 0)  # any process left in the launcher's group
-        except ProcessLookupError:
-            return True
-        return False
-
-    wait_for(workers_gone, 60, "the killed launcher's workers to exit")
-    _, _, children = runs_of(store)
-    assert len(children) == 2 and all(r.info.status == "KILLED" for r in children)
-    assert all(r.data.tags[STOP_REASON_TAG].startswith("SIGTERM: preempted") for r in children)
-    assert not any(LEASE_TAG in r.data.tags for r in children)  # released: the rerun need not wait
-    assert all("is gone: this job checkpoints and stops" in t for t in job_logs())
-
-    out = cli(sweep, cwd=tmp_path)
-    assert out.returncode == 0, out.stderr[-3000:]
-    assert "sweep: 2 jobs: 2 finished" in out.stdout
-    assert sum("resumed from update" in t for t in job_logs()) == 2
-    client, _, children = runs_of(store)
-    for run in children:
-        assert run.info.status == "FINISHED"
-        steps = [m.step for m in client.get_metric_history(run.info.run_id, "perf/sps")]
-        assert steps == [128 * k for k in range(1, 9)]  # each step once: the resumed part did not repeat it
 
 
 @pytest.mark.slow
