@@ -3,12 +3,19 @@
     python benchmarks/analysis_speed.py                      # 54 envs x rf, idf, pixels, random x 3 seeds
     python benchmarks/analysis_speed.py --envs 8 --points 50 # smaller, for a quick look
     python benchmarks/analysis_speed.py --profile            # also where the cold run's time goes
+    python benchmarks/analysis_speed.py --sweeps 20          # and the same sweep among 19 others in one store
 
 Writes a synthetic study (a sweep parent and one run per env x method x seed, each with its curve as
 the trainer logs it: a `curves/curve.csv` artifact and the metric history) through MLflow's public
 client into a new SQLite store, then times the CLI in a fresh process twice: cold (no curve cache,
 so every curve is downloaded and parsed) and warm (the Parquet cache the first run left). Both write
 every table and figure; PDFs only with --pdf, as the CLI. Target on 2 cores: <= 20 s cold, <= 10 s warm.
+
+With --sweeps N, the store is copied and N - 1 more sweeps of the same size are added to the copy
+(`speed-01`, ...: the first sweep's rows copied in SQL, each run under a new id, its sweep, parent
+and run_key tags its own; the client would take a minute per sweep), and the same passes and
+`--status` are timed on `speed` in both stores: a lab's store holds many studies, and analysing
+one must not cost more for the others (target: within 1.5x of the sweep alone).
 """
 
 from __future__ import annotations
@@ -19,10 +26,12 @@ import json
 import os
 import platform
 import shutil
+import sqlite3
 import subprocess
 import sys
 import tempfile
 import time
+import uuid
 from pathlib import Path
 
 import numpy as np
@@ -104,10 +113,53 @@ def one_run(client, parent, game: str, method: str, seed: int, steps, values, tm
     client.set_terminated(run.info.run_id)
 
 
+RUN_TABLES = ("tags", "params", "metrics", "latest_metrics")  # every row of a run's, keyed by run_uuid
+
+
+def copy_sweeps(db: Path, copies: int) -> None:
+    """`copies` more sweeps like `speed` in the SQLite store `db`: sweep k's runs are speed's, each
+    under a new id, with `speed-k` for its sweep tag, its own parent and `-k` after its run_key.
+    Their artifact_uri is the original's: only `speed`'s curves are read."""
+    con = sqlite3.connect(db)
+    originals = [row[0] for row in con.execute("SELECT run_uuid FROM runs")]
+    con.execute("CREATE TEMP TABLE copy (old TEXT PRIMARY KEY, new TEXT, k TEXT)")
+    for k in range(1, copies + 1):
+        con.execute("DELETE FROM copy")
+        con.executemany("INSERT INTO copy VALUES (?, ?, ?)", [(old, uuid.uuid4().hex, f"{k:02d}") for old in originals])
+        columns = [row[1] for row in con.execute("PRAGMA table_info(runs)")]
+        chosen = ", ".join("copy.new" if c == "run_uuid" else f"runs.{c}" for c in columns)
+        con.execute(f"INSERT INTO runs ({', '.join(columns)}) SELECT {chosen} FROM runs JOIN copy ON run_uuid = old")
+        for table in RUN_TABLES:
+            columns = [row[1] for row in con.execute(f"PRAGMA table_info({table})")]
+            chosen = ", ".join(_copied(c, table) for c in columns)
+            con.execute(f"INSERT INTO {table} ({', '.join(columns)}) SELECT {chosen} "
+                        f"FROM {table} AS t JOIN copy ON t.run_uuid = copy.old")  # fmt: skip
+    con.commit()
+    con.close()
+
+
+def _copied(column: str, table: str) -> str:
+    if column == "run_uuid":
+        return "copy.new"
+    if table == "tags" and column == "value":
+        parent = "(SELECT c.new FROM copy AS c WHERE c.old = t.value)"
+        return (f"CASE t.key WHEN '{SWEEP_TAG}' THEN t.value || '-' || copy.k WHEN '{RUN_KEY_TAG}' THEN t.value "
+                f"|| '-' || copy.k WHEN '{PARENT_TAG}' THEN {parent} ELSE t.value END")  # fmt: skip
+    return f"t.{column}"
+
+
 def timed(uri: str, out: Path, cache: Path, pdf: bool, profile: Path | None) -> float:
     command = [sys.executable, *(["-m", "cProfile", "-o", str(profile)] if profile else []), "-m", "analysis",
                "speed", "--out", str(out), "--cache", str(cache), "--no-log", "--tracking-uri", uri,
                *(["--pdf"] if pdf else [])]  # fmt: skip
+    return _seconds(command, uri)
+
+
+def timed_status(uri: str) -> float:
+    return _seconds([sys.executable, "-m", "analysis", "speed", "--status", "--tracking-uri", uri], uri)
+
+
+def _seconds(command: list[str], uri: str) -> float:
     start = time.perf_counter()
     subprocess.run(command, cwd=ROOT, check=True, capture_output=True, env={**os.environ, "MLFLOW_TRACKING_URI": uri})
     return time.perf_counter() - start
@@ -122,30 +174,50 @@ def main() -> None:
     parser.add_argument("--pdf", action="store_true", help="also write the PDFs")
     parser.add_argument("--profile", action="store_true", help="print the cold run's 25 costliest functions")
     parser.add_argument("--dir", type=Path, help="keep the study here, and reuse it if it is there already")
+    parser.add_argument("--sweeps", type=int, default=1, help="also time it among this many sweeps in one store")
     args = parser.parse_args()
     methods = args.methods.split(",")
     with tempfile.TemporaryDirectory() as tmp:
         work = args.dir or Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
-        shutil.rmtree(work / "cache", ignore_errors=True)  # cold means cold
         uri = f"sqlite:///{work / 'mlflow.db'}"
         start = time.perf_counter()
         if not (work / "mlflow.db").exists():
             write_study(uri, args.envs, methods, args.seeds, args.points)
         written = time.perf_counter() - start
         profile = work / "cold.prof" if args.profile else None
-        cold = timed(uri, work / "cold", work / "cache", args.pdf, profile)
-        warm = timed(uri, work / "warm", work / "cache", args.pdf, None)
+        alone = passes(uri, work, args.pdf, profile)
         runs = args.envs * len(methods) * args.seeds
         print(f"\nanalysis of {args.envs} envs x {len(methods)} methods x {args.seeds} seeds = {runs} runs, "
               f"{args.points} points each (written in {written:.0f} s); {platform.processor() or platform.machine()}, "
               f"{os.cpu_count()} cores")  # fmt: skip
         print("| pass | seconds | target |\n|---|---|---|")
-        print(f"| cold (no curve cache) | {cold:.1f} | <= 20 |\n| warm (cached curves) | {warm:.1f} | <= 10 |")
+        print(f"| cold (no curve cache) | {alone['cold']:.1f} | <= 20 |\n| warm (cached curves) | {alone['warm']:.1f} "
+              f"| <= 10 |\n| --status | {alone['status']:.1f} | |")  # fmt: skip
+        if args.sweeps > 1:
+            shutil.copyfile(work / "mlflow.db", work / "many.db")
+            copy_sweeps(work / "many.db", args.sweeps - 1)
+            among = passes(f"sqlite:///{work / 'many.db'}", work / "many", args.pdf, None)
+            print(f"\nthe same sweep among {args.sweeps} in one store ({args.sweeps * (runs + 1)} runs)")
+            print(f"| pass | alone | among {args.sweeps} | ratio | target |\n|---|---|---|---|---|")
+            for name, key in (
+                ("cold (no curve cache)", "cold"),
+                ("warm (cached curves)", "warm"),
+                ("--status", "status"),
+            ):
+                print(f"| {name} | {alone[key]:.1f} | {among[key]:.1f} | {among[key] / alone[key]:.2f} | <= 1.5 |")
         if profile:
             import pstats
 
             pstats.Stats(str(profile)).sort_stats("cumulative").print_stats(25)
+
+
+def passes(uri: str, work: Path, pdf: bool, profile: Path | None) -> dict[str, float]:
+    """Seconds of the analysis cold (no curve cache) and warm, and of --status, on sweep `speed` of `uri`."""
+    work.mkdir(exist_ok=True)
+    shutil.rmtree(work / "cache", ignore_errors=True)  # cold means cold
+    cold = timed(uri, work / "cold", work / "cache", pdf, profile)
+    return {"cold": cold, "warm": timed(uri, work / "warm", work / "cache", pdf, None), "status": timed_status(uri)}
 
 
 if __name__ == "__main__":
