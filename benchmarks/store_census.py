@@ -1,5 +1,5 @@
 """What a store holds after benchmarks/store_load.py's load, what its clients saw, what serving it
-cost, and the table of all three.
+cost, and the table of all three; and the fault injected while it runs.
 
 The rows are counted in the database itself (PostgreSQL or the SQLite file), not through MLflow, so
 a row MLflow stored twice or not at all shows; the CPU is read from /proc for the server's process
@@ -11,6 +11,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import logging
+import multiprocessing
 import os
 import threading
 import time
@@ -118,6 +119,29 @@ class IoStall:
     def share(self) -> float | None:
         now = self.total()
         return None if now is None or self.first is None else (now - self.first) / (time.monotonic() - self.start)
+
+
+class Fault:
+    """`restart(down_s)` called `at` seconds after `begun` is set (by the first worker ready to run), unless
+    cancelled first: the fault then falls while the runs write, however long their processes took to start."""
+
+    def __init__(self, restart, at: float, down_s: float):
+        self.begun, self.cancelled = multiprocessing.get_context("spawn").Event(), threading.Event()
+        self.thread = threading.Thread(target=self._inject, args=(restart, at, down_s), daemon=True)
+        self.thread.start()
+
+    def _inject(self, restart, at: float, down_s: float) -> None:
+        while not self.begun.wait(0.5):
+            if self.cancelled.is_set():
+                return
+        if not self.cancelled.wait(at):
+            restart(down_s)
+
+    def over(self) -> None:
+        """Once it is over (the store back), or never, if the load never began."""
+        if not self.begun.is_set():
+            self.cancelled.set()
+        self.thread.join()
 
 
 def read_back(db_uri: str, metrics: list[str], updates: int, runs: int) -> dict:

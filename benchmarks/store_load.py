@@ -42,7 +42,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from store_census import CpuShare, IoStall, instrument, merge, outcome, processes, read_back, report  # noqa: E402
+from store_census import CpuShare, Fault, IoStall, instrument, merge, outcome, processes, read_back, report  # noqa: E402
 
 SETTINGS = (
     "store",
@@ -76,7 +76,7 @@ def parse(argv=None) -> argparse.Namespace:
     p.add_argument("--lease-seconds", type=float, default=120.0)
     p.add_argument("--checkpoint-mb", type=float, help="checkpoints of this size, not the real agent's")
     p.add_argument("--fault", choices=["server", "database"], help="killed (then restarted) while the runs write")
-    p.add_argument("--fault-at", type=float, default=60.0, help="seconds into the load")
+    p.add_argument("--fault-at", type=float, default=60.0, help="seconds into the load (its first worker ready)")
     p.add_argument("--fault-s", type=float, default=10.0, help="seconds it stays down")
     p.add_argument("--timeout-minutes", type=float, default=30.0)
     p.add_argument("--no-record", action="store_true", help="print only; do not append to results.jsonl")
@@ -150,7 +150,7 @@ def lifecycle(i: int, args: argparse.Namespace, uri: str, spool: str, template: 
         stats["failed"].append(f"{type(err).__name__}: {str(err).splitlines()[0][:200]}")
 
 
-def worker(ids: list[int], args: argparse.Namespace, uri: str, spool: str, out: str) -> None:
+def worker(ids: list[int], args: argparse.Namespace, uri: str, spool: str, out: str, begun) -> None:
     import torch
 
     from curiosity import process
@@ -166,6 +166,7 @@ def worker(ids: list[int], args: argparse.Namespace, uri: str, spool: str, out: 
     buffer = io.BytesIO()
     torch.save(template, buffer)
     stats["checkpoint_mb"] = buffer.tell() / 1e6
+    begun.set()  # the load begins: a fault is timed from here, not from this process' imports
     threads = [threading.Thread(target=lifecycle, args=(i, args, uri, spool, template, stats)) for i in ids]
     for t in threads:
         t.start()
@@ -207,8 +208,8 @@ class Server:
 
 @contextlib.contextmanager
 def store(args: argparse.Namespace, root: Path):
-    """(tracking URI, database URI, server CPU, database CPU, the fault) of a new store of the kind asked
-    for, and --fault injected into it --fault-at seconds in, for --fault-s seconds (a thread to join)."""
+    """(tracking URI, database URI, server CPU, database CPU, the Fault or None) of a new store of the
+    kind asked for, --fault injected into it --fault-at seconds into the load, for --fault-s seconds."""
     from tests.servers import postgres
 
     if args.store == "sqlite":
@@ -223,15 +224,13 @@ def store(args: argparse.Namespace, root: Path):
         fault = None
         try:
             if args.fault:
-                restart = server.restart if args.fault == "server" else db.restart
-                fault = threading.Timer(args.fault_at, restart, args=(args.fault_s,))
-                fault.start()
+                fault = Fault(server.restart if args.fault == "server" else db.restart, args.fault_at, args.fault_s)
             yield server.uri, db, CpuShare(lambda: processes(server.pgid, None)), CpuShare(
                 lambda: processes(None, "postgres")), fault  # fmt: skip
         finally:
             if fault is not None:
-                fault.cancel()
-                fault.join()
+                fault.cancelled.set()
+                fault.thread.join()
             server.running.close()
 
 
@@ -245,8 +244,9 @@ def main(argv=None) -> dict:
         uri, db_uri, server_cpu, db_cpu, fault = cleanup.enter_context(store(args, root))
         start = time.monotonic()
         outs = [root / f"stats-{p}.json" for p in range(procs)]
+        begun = fault.begun if fault else spawn.Event()
         workers = [spawn.Process(target=worker, args=(list(range(p, args.runs, procs)), args, uri, str(root / "spool"),
-                                                       str(outs[p]))) for p in range(procs)]  # fmt: skip
+                                                       str(outs[p]), begun)) for p in range(procs)]  # fmt: skip
         for w in workers:
             w.start()
         io = IoStall()
@@ -261,7 +261,7 @@ def main(argv=None) -> dict:
                "clients_cpu": driver_cpu.share(), "io_stalled": io.share()}  # fmt: skip
         stats = merge([json.loads(o.read_text()) for o in outs if o.exists()])
         if fault is not None:
-            fault.join()  # runs that all failed before the store came back: it is read once it is back
+            fault.over()  # runs that all failed before the store came back: it is read once it is back
         found = read_back(db_uri, METRICS, args.updates, args.runs)
     workers_, artifacts = (args.workers, args.artifacts) if args.store == "server" else (None, None)
     result = {"store": args.store, "runs": args.runs, "procs": procs, "workers": workers_, "artifacts": artifacts,

@@ -41,7 +41,7 @@ def test_eight_local_jobs_on_one_sqlite_file_lose_nothing_and_every_call_is_time
 
 
 def test_thirty_two_runs_on_a_server_on_postgresql_lose_nothing_and_keep_their_leases(load, capsys):
-    result = load.main(["--store", "server", "--runs", "32", "--procs", "2", "--lease-seconds", "20", *SMALL])
+    result = load.main(["--store", "server", "--runs", "32", "--procs", "2", *SMALL])  # the default lease, 120 s
     nothing_lost(result, 32, 4, len(load.METRICS))
     assert result["outages"] == 0 and result["calls"]["log_artifact"]["n"] == 32 * 4 * 2
     assert 0 < result["server_cpu"] <= 1 and 0 <= result["db_cpu"] <= 1  # the server's processes were found
@@ -53,8 +53,8 @@ def test_sixteen_runs_ride_out_their_servers_database_restarting(load, capsys):
     # meanwhile, and each run holds its rows and checkpoint until it is back (saver.py, store.busy).
     # Their checkpoints go to the artifact store directly, not through the server: the other deployment.
     args = ["--store", "server", "--runs", "16", "--procs", "2", "--updates", "10", "--update-s", "1",
-            "--checkpoint-minutes", "0.05", "--checkpoint-mb", "2", "--lease-seconds", "30", "--artifacts",
-            "direct", "--fault", "database", "--fault-at", "8", "--fault-s", "4", "--no-record"]  # fmt: skip
+            "--checkpoint-minutes", "0.05", "--checkpoint-mb", "2", "--artifacts", "direct",
+            "--fault", "database", "--fault-at", "8", "--fault-s", "4", "--no-record"]  # fmt: skip
     result = load.main(args)
     nothing_lost(result, 16, 10, len(load.METRICS))
     assert result["outages"] >= 1  # the restart was felt: some run held its writes locally meanwhile
