@@ -44,6 +44,8 @@ sys.path.insert(0, str(ROOT))
 
 from store_census import CpuShare, Fault, IoStall, instrument, merge, outcome, processes, read_back, report  # noqa: E402
 
+from curiosity import schema  # noqa: E402
+
 SETTINGS = (
     "store",
     "runs",
@@ -111,7 +113,7 @@ class Synthetic:
         return {**self.template, "update": self.update, "curve": list(self.curve)}
 
 
-def row(update: int, names: list[str]) -> dict:
+def row(update: int, names: tuple[str, ...]) -> dict:
     return {"update": update, "step": update * 128, "frames": update * 512, "time_s": update * 5.0,
             **{name: float(update % 7) / 7 for name in names}}  # fmt: skip
 
@@ -121,11 +123,9 @@ def lifecycle(i: int, args: argparse.Namespace, uri: str, spool: str, template: 
     from curiosity.run.errors import LeaseLost
     from curiosity.run.saver import Saver
     from curiosity.run.tracker import Tracker
-    from curiosity.schema import CURVE_INDEX
 
     tracking = TrackingConfig(uri=uri, experiment="load", lease_seconds=args.lease_seconds, spool_dir=spool)
     cfg = Config(env=None, tracking=tracking, checkpoint_minutes=args.checkpoint_minutes)
-    names = [n for n in stats["metric_names"] if n not in CURVE_INDEX]
     time.sleep(
         i / args.runs * max(args.checkpoint_minutes * 60, args.update_s)
     )  # the study's runs do not start at once
@@ -139,7 +139,7 @@ def lifecycle(i: int, args: argparse.Namespace, uri: str, spool: str, template: 
                 due += args.update_s
                 time.sleep(max(0.0, due - time.monotonic()))
                 state.update = update
-                state.curve.append(row(update, names))
+                state.curve.append(row(update, METRICS))
                 saver.completed(final=update == args.updates)
                 saver.check_lease()
             saver.wait_for_store()
@@ -157,7 +157,7 @@ def worker(ids: list[int], args: argparse.Namespace, uri: str, spool: str, out: 
 
     process.configure()
     stats: dict = {"latency": collections.defaultdict(list), "errors": collections.Counter(), "retries": 0,
-                   "outages": 0, "lease_lost": 0, "failed": [], "metric_names": METRICS}  # fmt: skip
+                   "outages": 0, "lease_lost": 0, "failed": []}  # fmt: skip
     instrument(stats)
     if args.checkpoint_mb is None:
         template = checkpoint_template()
@@ -172,14 +172,13 @@ def worker(ids: list[int], args: argparse.Namespace, uri: str, spool: str, out: 
         t.start()
     for t in threads:
         t.join()
-    stats.pop("metric_names")
     Path(out).write_text(json.dumps(stats))
 
 
-METRICS = ("ext/episodes ext/length_mean ext/return_best ext/return_mean ext/return_recent ext/rollout_reward "
-           "feat/variance int/norm_std int/reward_mean int/reward_std loss/aux loss/dynamics loss/entropy "
-           "loss/policy loss/total loss/value perf/env_s perf/reward_s perf/rollout_s perf/sps perf/update_s "
-           "ppo/adv_mean ppo/approx_kl ppo/clipfrac ppo/explained_variance ppo/return_mean").split()  # fmt: skip
+# What a trainer logs every update (curiosity/schema.py), less the per-family episode extras.
+METRICS = (*schema.LEARN_METRICS, schema.PERF_SPS, schema.PERF_ROLLOUT_S, schema.PERF_ENV_S, schema.EXT_ROLLOUT_REWARD,
+           schema.EXT_RETURN_MEAN, schema.EXT_RETURN_RECENT, schema.EXT_RETURN_BEST, schema.EXT_LENGTH_MEAN,
+           schema.EXT_EPISODES)  # fmt: skip
 
 
 class Server:
